@@ -1,0 +1,1 @@
+"""The simulated servo drive: friction-arm plant, sensors, drive state machine and CAN node."""

@@ -1,0 +1,281 @@
+"""The simulated servo drive: a CAN node with a state machine, limits, a watchdog and sensors.
+
+State machine (an Enum and a transition table, nothing implicit)::
+
+    DISABLED --enable--> ENABLED --disable--> DISABLED
+    any      --fault---> FAULT   --reset----> DISABLED
+
+Every TORQUE_CMD addressed to this node, in every state, is answered by ENCODER, FT_FORCE and
+FT_TORQUE echoing its seq. Before answering, the drive applies the command's torque (saturated to
+``torque_limit``, flagged SATURATED; zero unless ENABLED) and advances the plant by dt, where dt is
+the only thing the two clocks change:
+
+* ``lockstep``: exactly one control period per command -- deterministic, as fast as the bus allows;
+* ``realtime``: the wall-clock time since the previous command, so bench jitter acts on the plant
+  the way it would on a real machine.
+
+Safety: a command that fails its check (CRC, control bits) is dropped and counted; a stale,
+duplicated or out-of-order seq is dropped and counted; no command for ``watchdog_periods`` periods
+(realtime) or ``max(watchdog_periods * period, lockstep_watchdog)`` (lockstep) -> FAULT(WATCHDOG),
+torque off; leaving the software position limits while enabled -> FAULT(POSITION_LIMIT). FAULT
+sends a DRIVE_FAULT frame and stays until a command with FAULT_RESET; the node keeps running.
+With ``brake_when_disabled`` the holding brake holds the link whenever the drive is not ENABLED.
+"""
+
+from __future__ import annotations
+
+import enum
+import heapq
+import math
+import random
+from collections import Counter
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Literal
+
+from tdc_hil.config import DrivePlantFile
+from tdc_hil.errors import CodecError
+from tdc_hil.frames import (
+    Codec,
+    Control,
+    DriveState,
+    FaultCode,
+    Function,
+    NodeKind,
+    Status,
+    TorqueCommand,
+    classify,
+)
+
+from .plant import FrictionArm
+from .sensors import EncoderModel, FtSensorModel
+
+ClockMode = Literal["realtime", "lockstep"]
+LOCKSTEP_WATCHDOG = 0.5  # s: a lockstep controller may be slow, but not this slow
+
+
+class Event(enum.Enum):
+    ENABLE = "enable"
+    DISABLE = "disable"
+    FAULT = "fault"
+    RESET = "reset"
+
+
+TRANSITIONS: dict[tuple[DriveState, Event], DriveState] = {
+    (DriveState.DISABLED, Event.ENABLE): DriveState.ENABLED,
+    (DriveState.ENABLED, Event.DISABLE): DriveState.DISABLED,
+    (DriveState.DISABLED, Event.FAULT): DriveState.FAULT,
+    (DriveState.ENABLED, Event.FAULT): DriveState.FAULT,
+    (DriveState.FAULT, Event.FAULT): DriveState.FAULT,
+    (DriveState.FAULT, Event.RESET): DriveState.DISABLED,
+}
+
+
+@dataclass
+class DriveCounters:
+    commands: int = 0
+    bad_frames: int = 0            # our command id, but failed decoding (crc, control bits, dlc)
+    stale_commands: int = 0        # duplicated / out-of-order / older seq
+    skipped_commands: int = 0      # seq gaps (commands that never arrived)
+    foreign_frames: int = 0        # valid frames for other nodes or other functions
+    unknown_frames: int = 0        # ids outside the map, extended, remote, error frames
+    saturated: int = 0
+    dropped_replies: int = 0       # fault injection
+    delayed_replies: int = 0       # fault injection
+    faults: Counter[str] = field(default_factory=Counter)
+
+
+class DriveNode:
+    """The drive's protocol and safety logic; the bus and the clock are passed in."""
+
+    def __init__(self, cfg: DrivePlantFile, send: Callable[[int, bytes], object],
+                 clock: Callable[[], float], mode: ClockMode = "lockstep") -> None:
+        self.cfg = cfg
+        self.send = send
+        self.clock = clock
+        self.mode = mode
+        d = cfg.drive
+        self.node = d.node_id
+        self.sensor_node = d.ft_sensor.node_id
+        self.codec = Codec(d.encoder_counts_per_rev)
+        self.plant = FrictionArm(cfg.plant)
+        self.encoder = EncoderModel(self.codec)
+        self.ft = FtSensorModel(d.ft_sensor, cfg.plant.length, cfg.seed)
+        self.period = 1.0 / cfg.rate_hz
+        self.cmd_id = int(Function.TORQUE_CMD) + self.node
+        self.watchdog_timeout = d.watchdog_periods * self.period
+        if mode == "lockstep":
+            self.watchdog_timeout = max(self.watchdog_timeout, LOCKSTEP_WATCHDOG)
+        self.faults_rng = random.Random(d.faults.seed)
+        self.counters = DriveCounters()
+        self.started = clock()
+        self.state = DriveState.DISABLED
+        self.fault_code = FaultCode.NONE
+        self.last_seq: int | None = None
+        self.last_command_time: float | None = None
+        self.applied_torque = 0.0
+        self.flags = 0
+        self.next_heartbeat = self.started
+        self.heartbeat_counter = 0
+        self._pending: list[tuple[float, int, int, bytes]] = []  # (send_at, order, id, data)
+        self._order = 0
+
+    # -- state machine -----------------------------------------------------------------------
+    def _fire(self, event: Event) -> bool:
+        nxt = TRANSITIONS.get((self.state, event))
+        if nxt is None:
+            return False
+        self.state = nxt
+        if nxt is not DriveState.ENABLED:
+            self.applied_torque = 0.0
+        return True
+
+    def fault(self, code: FaultCode, detail: int = 0) -> None:
+        """Torque off, enter FAULT, tell the bus."""
+        self._fire(Event.FAULT)
+        self.fault_code = code
+        self.counters.faults[code.name] += 1
+        if code is FaultCode.WATCHDOG:
+            self.flags |= Status.WATCHDOG
+        self._send_fault(detail)
+
+    def _send_fault(self, detail: int = 0) -> None:
+        seq = self.last_seq if self.last_seq is not None else 0
+        self.send(*self.codec.fault(self.node, int(self.fault_code), int(self.state), self.flags, seq, detail))
+
+    # -- frames in ---------------------------------------------------------------------------
+    def handle_frame(self, arbitration_id: int, data: bytes) -> None:
+        """One frame from the bus. Nothing a frame carries can raise out of here."""
+        entry = classify(arbitration_id)
+        if entry is None:
+            self.counters.unknown_frames += 1
+            return
+        if arbitration_id != self.cmd_id:
+            self.counters.foreign_frames += 1
+            return
+        try:
+            cmd = self.codec.decode(arbitration_id, data)
+        except CodecError:
+            self.counters.bad_frames += 1
+            return
+        assert isinstance(cmd, TorqueCommand)
+        self.on_command(cmd)
+
+    def _seq_is_new(self, seq: int) -> bool:
+        if self.last_seq is None:
+            return True
+        delta = (seq - self.last_seq) & 0xFFFF
+        if delta == 0 or delta >= 0x8000:
+            return False
+        if delta > 1:
+            self.counters.skipped_commands += delta - 1
+        return True
+
+    def on_command(self, cmd: TorqueCommand) -> None:
+        now = self.clock()
+        if not self._seq_is_new(cmd.seq):
+            self.counters.stale_commands += 1
+            return
+        self.counters.commands += 1
+        # 1. how long the previous torque was applied (the only place the clocks differ)
+        if self.mode == "lockstep" or self.last_command_time is None:
+            dt = self.period
+        else:
+            dt = min(max(now - self.last_command_time, 0.0), self.watchdog_timeout)
+        self.last_seq = cmd.seq
+        self.last_command_time = now
+        # 2. state transitions requested by the control word
+        if cmd.control & Control.FAULT_RESET and self.state is DriveState.FAULT:
+            self._fire(Event.RESET)
+            self.fault_code = FaultCode.NONE
+            self.flags &= ~Status.WATCHDOG
+        if cmd.control & Control.ENABLE:
+            self._fire(Event.ENABLE)
+        else:
+            self._fire(Event.DISABLE)
+        # 3. the torque to apply, saturated
+        self.flags &= ~Status.SATURATED
+        torque = 0.0
+        if self.state is DriveState.ENABLED:
+            limit = self.cfg.drive.torque_limit
+            torque = cmd.torque
+            if torque > limit or torque < -limit:
+                torque = math.copysign(limit, torque)
+                self.flags |= Status.SATURATED
+                self.counters.saturated += 1
+        self.applied_torque = torque
+        # 4. physics
+        brake = self.state is not DriveState.ENABLED and self.cfg.drive.brake_when_disabled
+        self.plant.advance(torque, dt, brake=brake)
+        # 5. limits
+        lo, hi = self.cfg.drive.position_limits
+        pos = self.plant.position
+        if self.state is DriveState.ENABLED and not lo <= pos <= hi:
+            self.fault(FaultCode.POSITION_LIMIT, int(round(pos * 1000)))
+        # 6. reply
+        self._reply(cmd.seq, now)
+
+    def _status(self) -> int:
+        brake = self.state is not DriveState.ENABLED and self.cfg.drive.brake_when_disabled
+        return int(self.state) | self.flags | (Status.BRAKE if brake else 0)
+
+    def _reply(self, seq: int, now: float) -> None:
+        counts = self.encoder.read(self.plant.position)
+        force, moment = self.ft.read(self.plant.interaction_torque)
+        frames = (
+            self.codec.encoder(self.node, seq, counts, self._status()),
+            self.codec.ft_force(self.sensor_node, seq, *force),
+            self.codec.ft_torque(self.sensor_node, seq, *moment),
+        )
+        faults = self.cfg.drive.faults
+        if faults.drop_pct > 0.0 and self.faults_rng.random() * 100.0 < faults.drop_pct:
+            self.counters.dropped_replies += 1
+            return
+        if faults.delay_pct > 0.0 and self.faults_rng.random() * 100.0 < faults.delay_pct:
+            self.counters.delayed_replies += 1
+            for fid, data in frames:
+                self._order += 1
+                heapq.heappush(self._pending, (now + faults.delay, self._order, fid, data))
+            return
+        for fid, data in frames:
+            self.send(fid, data)
+
+    # -- time passing ------------------------------------------------------------------------
+    def next_event(self) -> float:
+        """The clock time by which :meth:`poll` must run next."""
+        t = self.next_heartbeat
+        if self.state is DriveState.ENABLED and self.last_command_time is not None:
+            t = min(t, self.last_command_time + self.watchdog_timeout)
+        if self._pending:
+            t = min(t, self._pending[0][0])
+        return t
+
+    def poll(self) -> None:
+        """Timers: delayed replies, the watchdog, heartbeats."""
+        now = self.clock()
+        while self._pending and self._pending[0][0] <= now:
+            _, _, fid, data = heapq.heappop(self._pending)
+            self.send(fid, data)
+        if (self.state is DriveState.ENABLED and self.last_command_time is not None
+                and now - self.last_command_time > self.watchdog_timeout):
+            if self.mode == "realtime":
+                # the last torque was applied until now; then the watchdog takes it off
+                self.plant.advance(self.applied_torque, now - self.last_command_time)
+                self.last_command_time = now
+            self.fault(FaultCode.WATCHDOG)
+        if now >= self.next_heartbeat:
+            self.heartbeat()
+            self.next_heartbeat = now + self.cfg.drive.heartbeat_interval
+
+    def heartbeat(self) -> None:
+        uptime = int((self.clock() - self.started) * 1000)
+        self.send(*self.codec.heartbeat(self.node, int(self.state), NodeKind.DRIVE, self.heartbeat_counter, uptime))
+        self.send(*self.codec.heartbeat(self.sensor_node, 1, NodeKind.FT_SENSOR, self.heartbeat_counter, uptime))
+        self.heartbeat_counter = (self.heartbeat_counter + 1) & 0xFF
+        if self.state is DriveState.FAULT:
+            self._send_fault()
+
+    def shutdown(self) -> None:
+        """Torque off (the process is going away)."""
+        self._fire(Event.DISABLE)
+        self.applied_torque = 0.0

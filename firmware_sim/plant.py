@@ -1,0 +1,124 @@
+"""The friction arm: one rigid link, integrated at a fine substep with the torque held.
+
+    I thdd = tau - m g l sin(th) - K_dist th - F_v(thd) - F_c(thd) + tau_env + tau_ext
+
+(the chapter's eq. (26)-(30) single arm, with friction and the spring given the signs that oppose
+motion and restore; see :mod:`firmware_sim.friction`). ``tau_env`` is the unilateral wall of
+section 3 (K_e, B_e at th_e): it only pushes, never pulls. ``tau_ext`` is an optional external push
+on the tip (force times l). Integration is semi-implicit (symplectic) Euler at ``substep_hz``: the
+velocity is updated first and the position with the new velocity, which keeps a frictionless
+pendulum's energy bounded (no drift) and is stable against the stiff wall (h * sqrt(K_e/I) = 0.011
+at 10 kHz).
+
+The plant is pure: it knows nothing of buses or clocks; :meth:`advance` is told how long to run.
+"""
+
+from __future__ import annotations
+
+import math
+
+from tdc_hil.config import PlantConfig, PushConfig
+
+from .friction import Friction
+
+
+def push_force(push: PushConfig | None, t: float) -> float:
+    """The external tip force (N) at time t."""
+    if push is None or t < push.start:
+        return 0.0
+    dt = t - push.start
+    if push.shape == "step":
+        return push.amplitude
+    if dt > push.duration:
+        return 0.0
+    if push.shape == "pulse":
+        return push.amplitude
+    if push.shape == "sine":
+        return push.amplitude * math.sin(2.0 * math.pi * push.frequency * dt)
+    return push.amplitude * math.sin(math.pi * dt / push.duration)  # half_sine
+
+
+class FrictionArm:
+    """State (position, velocity, time) and the dynamics of the single link."""
+
+    def __init__(self, cfg: PlantConfig) -> None:
+        self.cfg = cfg
+        self.friction = Friction(cfg.viscous, cfg.coulomb, cfg.breakaway, cfg.stribeck_velocity)
+        self.mgl = cfg.mass * cfg.gravity * cfg.length
+        self.substep = 1.0 / cfg.substep_hz
+        self.reset()
+
+    def reset(self) -> None:
+        self.position = self.cfg.initial_position
+        self.velocity = self.cfg.initial_velocity
+        self.time = 0.0
+        self.acceleration = 0.0
+        self.friction_torque = 0.0
+        self.env_torque = 0.0
+        self.ext_torque = 0.0
+        self.stuck = False
+
+    # -- torques other than the actuator's -------------------------------------------------
+    def wall_torque(self, position: float, velocity: float) -> float:
+        """Unilateral wall: -(K_e (th - th_e) + B_e thd) when in contact, and never pulling."""
+        wall = self.cfg.wall
+        if wall is None or position <= wall.position:
+            return 0.0
+        torque = -(wall.stiffness * (position - wall.position) + wall.damping * velocity)
+        return torque if torque < 0.0 else 0.0
+
+    @property
+    def interaction_torque(self) -> float:
+        """tau_s: the torque the environment and the push apply through the tip (what F/T sees)."""
+        return self.env_torque + self.ext_torque
+
+    def energy(self) -> float:
+        """Kinetic + gravitational + spring energy (J), for checks."""
+        c = self.cfg
+        return (0.5 * c.inertia * self.velocity**2 + self.mgl * (1.0 - math.cos(self.position))
+                + 0.5 * c.spring * self.position**2)
+
+    # -- integration ---------------------------------------------------------------------------
+    def advance(self, torque: float, duration: float, brake: bool = False) -> None:
+        """Run for ``duration`` seconds with ``torque`` held, in substeps of at most 1/substep_hz.
+
+        ``brake``: a holding brake is engaged (drive disabled or faulted); the link does not move.
+        """
+        if duration <= 0.0:
+            return
+        n = max(1, math.ceil(duration / self.substep - 1e-9))
+        h = duration / n
+        if brake:
+            self.velocity = 0.0
+            self.acceleration = 0.0
+            self.time += duration
+            self.env_torque = self.wall_torque(self.position, 0.0)
+            self.ext_torque = push_force(self.cfg.push, self.time) * self.cfg.length
+            return
+        c = self.cfg
+        f = self.friction
+        inertia, mgl, spring, length, push = c.inertia, self.mgl, c.spring, c.length, c.push
+        th, thd, t = self.position, self.velocity, self.time
+        for _ in range(n):
+            env = self.wall_torque(th, thd)
+            ext = push_force(push, t) * length if push is not None else 0.0
+            net = torque - mgl * math.sin(th) - spring * th + env + ext
+            if f.sticks(thd, net):
+                thd = 0.0
+                fric = net
+                acc = 0.0
+                self.stuck = True
+            else:
+                fric = f.kinetic(thd) if thd != 0.0 else f.breakaway_friction(net)
+                acc = (net - fric) / inertia
+                new = thd + h * acc
+                if thd != 0.0 and (new > 0.0) != (thd > 0.0):
+                    new = 0.0  # the velocity reverses inside this substep: stop at zero
+                thd = new
+                self.stuck = False
+            th += h * thd
+            t += h
+        self.position, self.velocity, self.time = th, thd, t
+        self.acceleration, self.friction_torque = acc, fric
+        self.env_torque = self.wall_torque(th, thd)
+        self.ext_torque = push_force(push, t) * length if push is not None else 0.0

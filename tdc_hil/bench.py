@@ -1,0 +1,174 @@
+"""One run of the bench: open the bus, bring up the drive, run one law, log, tidy up.
+
+Drive placement:
+
+* embedded (no bus spec): the drive lives in this process on python-can's virtual bus. In lockstep
+  it is serviced cooperatively between the controller's sends and receives (deterministic, no
+  threads); in realtime it runs in a thread.
+* ``spawn``: ``python -m firmware_sim`` as a child process with the experiment's plant, started
+  after our bus is open (so its first heartbeat is heard) and stopped afterwards.
+* ``external``: a drive that is already on the bus (a real one, or one started by hand).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import signal
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Literal
+
+import yaml
+
+from . import rt
+from .bus import BusPort, BusSpec, embedded_channel, open_bus
+from .config import DrivePlantFile, Experiment
+from .controllers import make_law
+from .errors import BenchFault, UserError
+from .runner import ControllerNode, Mode, RunResult, TickSink
+
+DriveMode = Literal["spawn", "external"]
+
+
+def drive_file_for(exp: Experiment) -> DrivePlantFile:
+    return DrivePlantFile(exp.plant, exp.drive, exp.experiment.seed, exp.experiment.rate_hz)
+
+
+def write_drive_file(exp: Experiment, directory: str) -> str:
+    from .schema import to_plain
+
+    path = os.path.join(directory, "drive.yaml")
+    with open(path, "w", encoding="utf-8") as f:
+        yaml.safe_dump(to_plain(drive_file_for(exp)), f, sort_keys=False)
+    return path
+
+
+@dataclass
+class DriveHandle:
+    pid: int | None
+    stop: Callable[[], str]
+
+
+@contextlib.contextmanager
+def embedded_drive(exp: Experiment, mode: Mode) -> Iterator[tuple[BusPort, Callable[[], None] | None, DriveHandle]]:
+    """The drive in this process; yields (controller port, pump or None, handle)."""
+    from firmware_sim.drive import DriveNode
+    from firmware_sim.main import DriveLoop
+
+    channel = embedded_channel()
+    spec = BusSpec("virtual", channel, "")
+    ctl = open_bus(spec)
+    drv = open_bus(spec)
+    node = DriveNode(drive_file_for(exp), drv.send, time.perf_counter, mode)
+    loop = DriveLoop(drv, node)
+    pump: Callable[[], None] | None = None
+    thread = None
+    if mode == "lockstep":
+        def pump() -> None:
+            loop.service(0.0)
+        node.heartbeat()
+    else:
+        thread = threading.Thread(target=loop.run, name="embedded-drive", daemon=True)
+        thread.start()
+
+    def stop() -> str:
+        loop.running = False
+        if thread is not None:
+            thread.join(timeout=2.0)
+        node.shutdown()
+        return ""
+
+    try:
+        yield ctl, pump, DriveHandle(os.getpid(), stop)
+    finally:
+        stop()
+        ctl.close()
+        drv.close()
+
+
+@contextlib.contextmanager
+def spawned_drive(exp: Experiment, spec: BusSpec, mode: Mode) -> Iterator[DriveHandle]:
+    """``python -m firmware_sim`` as a child with the experiment's plant and drive settings."""
+    with tempfile.TemporaryDirectory(prefix="tdc-hil-drive-") as tmp:
+        plant_file = write_drive_file(exp, tmp)
+        log_path = os.path.join(tmp, "drive.log")
+        log = open(log_path, "w+b")  # noqa: SIM115 - closed in stop()
+        cmd = [sys.executable, "-m", "firmware_sim", "--bus", spec.text, "--plant", plant_file,
+               "--mode", mode, "--rate", repr(exp.experiment.rate_hz), "--exit-with-parent"]
+        proc = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL)
+
+        def stop() -> str:
+            if proc.poll() is None:
+                proc.send_signal(signal.SIGTERM)
+                try:
+                    proc.wait(timeout=5.0)
+                except subprocess.TimeoutExpired:
+                    proc.kill()
+                    proc.wait()
+            log.seek(0)
+            text = log.read().decode(errors="replace")
+            log.close()
+            return text
+
+        handle = DriveHandle(proc.pid, stop)
+        try:
+            yield handle
+        finally:
+            if not log.closed:
+                stop()
+
+
+def run_one(exp: Experiment, controller: str, spec: BusSpec, mode: Mode, drive: DriveMode = "spawn",
+            sink_factory: Callable[[ControllerNode, int | None], TickSink] | None = None,
+            stop_requested: Callable[[], bool] = lambda: False,
+            notes: list[str] | None = None) -> tuple[RunResult, ControllerNode]:
+    """Run ``controller`` once; returns its result (with ``fault`` set if the bench failed safe)."""
+    law = make_law(controller, exp)
+    notes = notes if notes is not None else []
+    if spec.embedded:
+        if drive == "external":
+            raise UserError("--drive external needs a --bus (the embedded bench has its own drive)")
+        ctx = embedded_drive(exp, mode)
+        with ctx as (port, pump, handle):
+            return _run(exp, law, port, mode, pump, handle, "embedded", sink_factory, stop_requested, notes)
+    port = open_bus(spec)
+    try:
+        if drive == "spawn":
+            with spawned_drive(exp, spec, mode) as handle:
+                try:
+                    return _run(exp, law, port, mode, None, handle, spec.text, sink_factory, stop_requested, notes)
+                except BenchFault as exc:
+                    if exc.cause == "no_drive":
+                        text = handle.stop().strip().splitlines()
+                        tail = f"; drive said: {text[-1]}" if text else ""
+                        raise BenchFault("no_drive", f"{exc}{tail}") from exc
+                    raise
+        return _run(exp, law, port, mode, None, DriveHandle(None, lambda: ""), spec.text, sink_factory,
+                    stop_requested, notes)
+    finally:
+        port.close()
+
+
+def _run(exp: Experiment, law, port: BusPort, mode: Mode, pump, handle: DriveHandle, bus: str,  # type: ignore[no-untyped-def]
+         sink_factory, stop_requested, notes: list[str]) -> tuple[RunResult, ControllerNode]:
+    node = ControllerNode(exp, law, port, mode, None, pump, stop_requested)
+    sink = sink_factory(node, handle.pid) if sink_factory is not None else None
+    if sink is not None:
+        node.sink = sink
+    if mode == "realtime":
+        notes.extend(rt.setup_realtime(exp.runtime.realtime_priority, exp.runtime.cpu))
+    rows, fault = node.run()
+    notes.extend(node.notes)
+    result = node.summarise(rows, fault, handle.pid, bus)
+    return result, node
+
+
+def default_experiment() -> Path:
+    return Path(__file__).resolve().parent.parent / "configs" / "experiments" / "paper_s4.yaml"

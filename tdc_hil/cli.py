@@ -1,0 +1,189 @@
+"""``tdc-hil``: the command line.
+
+Errors a user can cause print one line and exit 2; a bench fault (the run failed safe) prints one
+line naming the cause and exits 1; a run stopped by SIGINT/SIGTERM finishes its log and exits
+130/143. No traceback reaches the user for any of these.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import signal
+import sys
+from collections.abc import Callable, Sequence
+from typing import Any
+
+from . import __version__
+from .config import CONTROLLER_NAMES
+from .errors import BenchFault, Interrupted, TdcHilError, UserError
+
+EXIT_FAULT = 1
+EXIT_USAGE = 2
+
+
+class ArgumentParser(argparse.ArgumentParser):
+    def error(self, message: str) -> None:  # type: ignore[override]
+        raise UserError(f"{self.prog}: {message}")
+
+
+class StopFlag:
+    """SIGINT/SIGTERM set a flag the loop checks each tick, so the log is always finished."""
+
+    def __init__(self) -> None:
+        self.signame: str | None = None
+        self._old: dict[int, Any] = {}
+
+    def __call__(self) -> bool:
+        return self.signame is not None
+
+    def _handler(self, signum: int, frame: object) -> None:
+        self.signame = signal.Signals(signum).name
+
+    def __enter__(self) -> StopFlag:
+        for s in (signal.SIGINT, signal.SIGTERM):
+            self._old[s] = signal.signal(s, self._handler)
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        for s, h in self._old.items():
+            signal.signal(s, h)
+
+
+def _controllers(text: str | None) -> tuple[str, ...]:
+    if not text:
+        return ()
+    names = tuple(n.strip().lower() for n in text.split(",") if n.strip())
+    for n in names:
+        if n not in CONTROLLER_NAMES:
+            raise UserError(f"--controller: unknown controller {n!r} (known: {', '.join(CONTROLLER_NAMES)})")
+    return names
+
+
+def cmd_run(args: argparse.Namespace) -> int:
+    from .bus import parse_bus_spec
+    from .config import load_experiment
+    from .session import run_experiment
+
+    selected = _controllers(args.controller)
+    path = args.experiment
+    if path is None:
+        from .bench import default_experiment
+
+        path = str(default_experiment())
+    exp = load_experiment(path, args.set, selected)
+    names = selected or exp.experiment.controllers or tuple(
+        n for n in CONTROLLER_NAMES if getattr(exp.controllers, n) is not None)
+    for n in names:
+        exp.controller(n)  # every selected law must have settings
+    spec = parse_bus_spec(args.bus)
+    mode = args.mode or ("lockstep" if spec.embedded else "realtime")
+    with StopFlag() as stop:
+        results, notes, fault = run_experiment(
+            exp, names, spec, mode, args.drive, out_dir=args.out, log=not args.no_log,
+            stop_requested=stop, experiment_path=str(path), overrides=list(args.set or []))
+    for note in dict.fromkeys(notes):
+        print(f"tdc-hil: note: {note}", file=sys.stderr)
+    if args.json:
+        print(json.dumps({"runs": [r.as_json() for r in results]}, indent=2))
+    else:
+        from .report_text import run_table
+
+        print(run_table(results))
+    if stop.signame is not None:
+        raise Interrupted(stop.signame)
+    if fault is not None:
+        raise BenchFault(fault[0], fault[1])
+    return 0
+
+
+def cmd_drive(args: argparse.Namespace) -> int:
+    from firmware_sim.main import main as drive_main
+
+    return drive_main(args.rest)
+
+
+def cmd_dbc(args: argparse.Namespace) -> int:
+    from .dbc import write_dbc
+
+    nodes = [int(x, 0) for x in args.nodes.split(",")] if args.nodes else [1]
+    sensors = [int(x, 0) for x in args.sensors.split(",")] if args.sensors else [0x10]
+    text = write_dbc(nodes, sensors, args.counts_per_rev)
+    if args.output == "-":
+        sys.stdout.write(text)
+    else:
+        with open(args.output, "w", encoding="utf-8", newline="\n") as f:
+            f.write(text)
+    return 0
+
+
+def cmd_netns(args: argparse.Namespace) -> int:
+    from .netns import run_isolated
+
+    argv = list(args.argv)
+    if argv[:1] == ["--"]:
+        argv = argv[1:]
+    if not argv:
+        raise UserError("netns: give a command after --")
+    return run_isolated(argv)
+
+
+def build_parser() -> ArgumentParser:
+    ap = ArgumentParser(prog="tdc-hil", description=__doc__.splitlines()[0] if __doc__ else None)
+    ap.add_argument("--version", action="version", version=f"tdc-hil {__version__}")
+    sub = ap.add_subparsers(dest="command", metavar="COMMAND", parser_class=ArgumentParser)
+
+    r = sub.add_parser("run", help="run an experiment closed-loop against a drive")
+    r.add_argument("--experiment", "-e", help="experiment YAML (default: configs/experiments/paper_s4.yaml)")
+    r.add_argument("--controller", "-c", help=f"one or more of {','.join(CONTROLLER_NAMES)}, comma-separated")
+    r.add_argument("--set", action="append", metavar="KEY=VALUE", help="override a config key by dotted path")
+    r.add_argument("--bus", help="vcan0 | INTERFACE:CHANNEL (default: the embedded in-process bench)")
+    r.add_argument("--mode", choices=("realtime", "lockstep"),
+                   help="default: lockstep embedded, realtime on a bus")
+    r.add_argument("--drive", choices=("spawn", "external"), default="spawn")
+    r.add_argument("--out", help="directory for the MCAP logs (default: logs/)")
+    r.add_argument("--no-log", action="store_true", help="do not write MCAP")
+    r.add_argument("--json", action="store_true", help="print one JSON document on stdout")
+    r.set_defaults(func=cmd_run)
+
+    d = sub.add_parser("drive", help="run the simulated drive (same as python -m firmware_sim)", add_help=False)
+    d.add_argument("rest", nargs=argparse.REMAINDER)
+    d.set_defaults(func=cmd_drive)
+
+    b = sub.add_parser("dbc", help="write the DBC file of the frame map")
+    b.add_argument("-o", "--output", default="-", help="file to write (default: stdout)")
+    b.add_argument("--nodes", help="drive node ids (default: 1)")
+    b.add_argument("--sensors", help="F/T sensor node ids (default: 16)")
+    b.add_argument("--counts-per-rev", type=int, default=1 << 20)
+    b.set_defaults(func=cmd_dbc)
+
+    n = sub.add_parser("netns", help="run a command in a private network namespace (loopback + multicast route)")
+    n.add_argument("argv", nargs=argparse.REMAINDER)
+    n.set_defaults(func=cmd_netns)
+    return ap
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    try:
+        parser = build_parser()
+        args = parser.parse_args(argv)
+        if getattr(args, "func", None) is None:
+            parser.print_help()
+            return EXIT_USAGE
+        func: Callable[[argparse.Namespace], int] = args.func
+        return func(args)
+    except Interrupted as exc:
+        print(f"tdc-hil: {exc}; the log was finished", file=sys.stderr)
+        return 128 + int(getattr(signal, exc.signame))
+    except UserError as exc:
+        print(f"tdc-hil: error: {exc}", file=sys.stderr)
+        return EXIT_USAGE
+    except BenchFault as exc:
+        print(f"tdc-hil: fault: {exc}", file=sys.stderr)
+        return EXIT_FAULT
+    except TdcHilError as exc:
+        print(f"tdc-hil: error: {exc}", file=sys.stderr)
+        return EXIT_FAULT
+    except BrokenPipeError:
+        return 0

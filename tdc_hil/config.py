@@ -1,0 +1,443 @@
+"""Experiment configuration: YAML -> validated, frozen objects.
+
+An experiment file has the sections ``experiment``, ``plant``, ``drive``, ``trajectory``,
+``controllers`` and optionally ``runtime`` and ``sweep``. The plant and drive sections are what the
+simulated drive process needs; the rest is the controller side. Files are read with
+``yaml.safe_load`` only. ``--set KEY=VALUE`` overrides are applied to the raw mapping before
+validation, so an override is checked exactly like the file; ``controller.KEY`` is shorthand for
+``controllers.<name>.KEY`` of every selected controller that has that key.
+"""
+
+from __future__ import annotations
+
+import copy
+import dataclasses
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Literal, Union
+
+import yaml
+
+from .errors import ConfigError
+from .schema import Loader, field_type, to_plain
+
+CONTROLLER_NAMES = ("pid", "afc", "ifbic", "tdcivf")
+
+
+def _m(doc: str = "", unit: str = "", **bounds: float) -> dict[str, Any]:
+    return {"doc": doc, "unit": unit, **bounds}
+
+
+# --------------------------------------------------------------------------------------- plant
+@dataclass(frozen=True)
+class WallConfig:
+    """Unilateral stiff environment (section 3): pushes back only when ``theta > position``."""
+
+    position: float = field(default=0.2, metadata=_m("wall location theta_e", "rad"))
+    stiffness: float = field(default=12000.0, metadata=_m("K_e", "Nm/rad", ge=0))
+    damping: float = field(default=0.40, metadata=_m("B_e", "Nms/rad", ge=0))
+
+
+@dataclass(frozen=True)
+class PushConfig:
+    """External push on the tip, perpendicular to the link (positive along +theta).
+
+    ``step``: ``amplitude`` from ``start`` on; ``pulse``: ``amplitude`` during ``duration``;
+    ``sine``: ``amplitude*sin(2 pi frequency (t-start))`` during ``duration``;
+    ``half_sine``: one smooth bump ``amplitude*sin(pi (t-start)/duration)``.
+    """
+
+    shape: Literal["step", "pulse", "sine", "half_sine"] = "pulse"
+    start: float = field(default=1.0, metadata=_m("", "s", ge=0))
+    duration: float = field(default=1.0, metadata=_m("", "s", gt=0))
+    amplitude: float = field(default=10.0, metadata=_m("tip force", "N"))
+    frequency: float = field(default=1.0, metadata=_m("", "Hz", gt=0))
+
+
+@dataclass(frozen=True)
+class PlantConfig:
+    """One rigid link with gravity, a disturbance spring, friction, a wall and a push (eqs. 26-30)."""
+
+    inertia: float = field(default=1.0, metadata=_m("I, total inertia about the joint", "kg m^2", gt=0))
+    mass: float = field(default=8.163, metadata=_m("m", "kg", ge=0))
+    length: float = field(default=0.35, metadata=_m("l, joint to centre of mass and to the tip", "m", gt=0))
+    gravity: float = field(default=9.8, metadata=_m("g", "m/s^2", ge=0))
+    spring: float = field(default=10.0, metadata=_m("K_disturbance", "Nm/rad", ge=0))
+    viscous: float = field(default=10.0, metadata=_m("C_v", "Nms/rad", ge=0))
+    coulomb: float = field(default=20.0, metadata=_m("C_c", "Nm", ge=0))
+    stiction: float | None = field(
+        default=None, metadata=_m("break-away torque F_s (null: equal to C_c)", "Nm", ge=0)
+    )
+    stribeck_velocity: float = field(
+        default=0.0, metadata=_m("Stribeck velocity v_s (0: no Stribeck curve)", "rad/s", ge=0)
+    )
+    initial_position: float = field(default=0.0, metadata=_m("", "rad"))
+    initial_velocity: float = field(default=0.0, metadata=_m("", "rad/s"))
+    substep_hz: float = field(default=10000.0, metadata=_m("internal integration rate", "Hz", gt=0))
+    wall: WallConfig | None = None
+    push: PushConfig | None = None
+
+    def __post_init__(self) -> None:
+        if self.stiction is not None and self.stiction < self.coulomb:
+            raise ValueError(f"stiction ({self.stiction}) must be >= coulomb ({self.coulomb})")
+
+    @property
+    def breakaway(self) -> float:
+        return self.coulomb if self.stiction is None else self.stiction
+
+
+# --------------------------------------------------------------------------------------- drive
+@dataclass(frozen=True)
+class FtSensorConfig:
+    """Force/torque sensor at the tip (JR3/ATI style): seeded Gaussian noise, bias, quantisation."""
+
+    node_id: int = field(default=0x10, metadata=_m("CAN node id of the sensor", ge=1, le=0x1F))
+    force_noise: float = field(default=0.05, metadata=_m("noise standard deviation", "N", ge=0))
+    torque_noise: float = field(default=0.002, metadata=_m("noise standard deviation", "Nm", ge=0))
+    force_bias: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    torque_bias: tuple[float, float, float] = (0.0, 0.0, 0.0)
+
+
+@dataclass(frozen=True)
+class FaultInjectionConfig:
+    """Drive-side fault injection for tests: drop or delay replies (seeded)."""
+
+    drop_pct: float = field(default=0.0, metadata=_m("replies dropped", "%", ge=0, le=100))
+    delay_pct: float = field(default=0.0, metadata=_m("replies delayed", "%", ge=0, le=100))
+    delay: float = field(default=0.002, metadata=_m("delay of a delayed reply", "s", ge=0))
+    seed: int = 12345
+
+
+@dataclass(frozen=True)
+class DriveConfig:
+    """The simulated servo drive: limits, watchdog, encoder and F/T models."""
+
+    node_id: int = field(default=1, metadata=_m("CAN node id", ge=1, le=0x0F))
+    torque_limit: float = field(default=300.0, metadata=_m("saturation of the applied torque", "Nm", gt=0))
+    position_limits: tuple[float, float] = (-3.0, 3.0)
+    watchdog_periods: int = field(default=20, metadata=_m("command timeout in control periods", ge=1))
+    encoder_counts_per_rev: int = field(default=1 << 20, metadata=_m("", "counts/rev", ge=16, le=1 << 24))
+    brake_when_disabled: bool = True
+    heartbeat_interval: float = field(default=0.1, metadata=_m("", "s", gt=0))
+    ft_sensor: FtSensorConfig = FtSensorConfig()
+    faults: FaultInjectionConfig = FaultInjectionConfig()
+
+    def __post_init__(self) -> None:
+        lo, hi = self.position_limits
+        if not lo < hi:
+            raise ValueError(f"position_limits must be [low, high] with low < high, got {list(self.position_limits)}")
+
+
+# ---------------------------------------------------------------------------------- trajectory
+@dataclass(frozen=True)
+class Eq33Trajectory:
+    """theta_d = A [1 - exp(-w t)] sin(w t), w = 2 pi / p (eq. 33)."""
+
+    kind: Literal["eq33"] = "eq33"
+    amplitude: float = field(default=0.15, metadata=_m("A", "rad"))
+    period: float = field(default=5.0, metadata=_m("p", "s", gt=0))
+
+
+@dataclass(frozen=True)
+class QuinticTrajectory:
+    """Quintic point-to-point segments with zero velocity and acceleration at every point (Table 1)."""
+
+    kind: Literal["quintic"] = "quintic"
+    points: tuple[float, ...] = (0.0, 0.1, -0.1, 0.1, -0.1, 0.1, -0.1, 0.0, 0.0)
+    segment_duration: float = field(default=0.75, metadata=_m("each segment's duration", "s", gt=0))
+
+    def __post_init__(self) -> None:
+        if len(self.points) < 2:
+            raise ValueError("points must have at least two positions")
+
+
+@dataclass(frozen=True)
+class HoldTrajectory:
+    """Hold one position."""
+
+    kind: Literal["hold"] = "hold"
+    position: float = field(default=0.0, metadata=_m("", "rad"))
+
+
+TrajectoryConfig = Union[Eq33Trajectory, QuinticTrajectory, HoldTrajectory]
+
+
+# --------------------------------------------------------------------------------- controllers
+@dataclass(frozen=True)
+class PidConfig:
+    """u = K (e + T_D de/dt + (1/T_I) int e dt), eq. (38). ``ti: null`` disables the integral."""
+
+    k: float = field(default=1000.0, metadata=_m("K", "Nm/rad", gt=0))
+    td: float = field(default=0.05, metadata=_m("T_D", "s", ge=0))
+    ti: float | None = field(default=0.2, metadata=_m("T_I", "s", gt=0))
+
+
+@dataclass(frozen=True)
+class AfcConfig(PidConfig):
+    """PID plus adaptive friction compensation (section 4.1, eqs. 35-37)."""
+
+    eta: float = field(default=0.001, metadata=_m("learning rate", ge=0))
+    alpha: float = field(default=0.7, metadata=_m("momentum", ge=0, lt=1))
+    degree: int = field(default=1, metadata=_m("polynomial degree h", ge=0, le=6))
+    velocity_source: Literal["measured", "desired"] = "measured"
+
+
+@dataclass(frozen=True)
+class ImpedanceConfig:
+    """Target impedance (eq. 9): either ``md``, ``bd``, ``kd`` or ``omega_d`` and ``zeta`` (eq. 43, Md = 1)."""
+
+    mbar: float = field(default=0.1, metadata=_m("Mbar, the TDE's constant inertia", "kg m^2", gt=0))
+    md: float | None = field(default=None, metadata=_m("M_d", "kg m^2", gt=0))
+    bd: float | None = field(default=None, metadata=_m("B_d", "Nms/rad", ge=0))
+    kd: float | None = field(default=None, metadata=_m("K_d", "Nm/rad", ge=0))
+    omega_d: float | None = field(default=None, metadata=_m("omega_d", "rad/s", gt=0))
+    zeta: float | None = field(default=None, metadata=_m("zeta", "", ge=0))
+
+    def __post_init__(self) -> None:
+        explicit = [v is not None for v in (self.md, self.bd, self.kd)]
+        natural = [v is not None for v in (self.omega_d, self.zeta)]
+        if any(natural) and any(explicit):
+            raise ValueError("give either md/bd/kd or omega_d/zeta, not both")
+        if any(natural) and not all(natural):
+            raise ValueError("omega_d and zeta go together")
+        if any(explicit) and not all(explicit):
+            raise ValueError("md, bd and kd go together")
+        if not any(natural) and not any(explicit):
+            raise ValueError("the target impedance needs md/bd/kd or omega_d/zeta")
+
+    @property
+    def gains(self) -> tuple[float, float, float]:
+        """(M_d, B_d, K_d); from omega_d and zeta via eq. (43) with M_d = 1."""
+        if self.omega_d is not None and self.zeta is not None:
+            return 1.0, 2.0 * self.zeta * self.omega_d, self.omega_d**2
+        assert self.md is not None and self.bd is not None and self.kd is not None
+        return self.md, self.bd, self.kd
+
+
+@dataclass(frozen=True)
+class IfbicConfig(ImpedanceConfig):
+    """IFBIC, eq. (25): TDE plus target impedance injection (TDCIVF with Gamma = 0)."""
+
+
+@dataclass(frozen=True)
+class TdcivfConfig(ImpedanceConfig):
+    """TDCIVF, eqs. (18), (22)-(24) and the motion form (39)-(40)."""
+
+    gamma: float = field(default=50.0, metadata=_m("Gamma, the IVF gain", "1/s", ge=0))
+
+
+@dataclass(frozen=True)
+class ControllersConfig:
+    pid: PidConfig | None = None
+    afc: AfcConfig | None = None
+    ifbic: IfbicConfig | None = None
+    tdcivf: TdcivfConfig | None = None
+
+
+# ------------------------------------------------------------------------------------ the rest
+@dataclass(frozen=True)
+class ExperimentInfo:
+    name: str = "experiment"
+    description: str = ""
+    duration: float = field(default=6.0, metadata=_m("run length", "s", gt=0))
+    rate_hz: float = field(default=1000.0, metadata=_m("control rate", "Hz", gt=0, le=20000))
+    seed: int = 1
+    task: Literal["motion", "impedance"] = "motion"
+    command_limit: float = field(default=250.0, metadata=_m("controller-side torque clamp", "Nm", gt=0))
+    controllers: tuple[str, ...] = ()
+
+    def __post_init__(self) -> None:
+        for name in self.controllers:
+            if name not in CONTROLLER_NAMES:
+                raise ValueError(f"controllers: unknown controller {name!r} (known: {', '.join(CONTROLLER_NAMES)})")
+
+
+@dataclass(frozen=True)
+class RuntimeConfig:
+    """How the controller process runs its loop and when it gives up."""
+
+    spin: float = field(default=0.0002, metadata=_m("sleep until this long before a deadline, then spin", "s", ge=0))
+    reply_timeout: float = field(
+        default=0.0008, metadata=_m("realtime: wait this long for a reply before the tick goes on without it", "s", gt=0)
+    )
+    lockstep_timeout: float = field(default=2.0, metadata=_m("lockstep: a reply later than this is lost", "s", gt=0))
+    max_missed_replies: int | None = field(
+        default=None, metadata=_m("consecutive missed replies before abort (null: 10 ms worth)", ge=1)
+    )
+    handshake_timeout: float = field(default=10.0, metadata=_m("wait for the drive's heartbeat", "s", gt=0))
+    realtime_priority: int = field(default=50, metadata=_m("SCHED_FIFO priority when permitted (0: off)", ge=0, le=99))
+    cpu: int | None = field(default=None, metadata=_m("pin the loop to this CPU", ge=0))
+
+
+@dataclass(frozen=True)
+class SweepConfig:
+    """Cases of a study: one run per (value, controller); ``parameter`` is a ``--set`` path."""
+
+    parameter: str | None = None
+    values: tuple[Any, ...] = ()
+    controllers: tuple[str, ...] = ()
+    figure: str = ""
+
+    def __post_init__(self) -> None:
+        if (self.parameter is None) != (len(self.values) == 0):
+            raise ValueError("parameter and values go together")
+
+
+@dataclass(frozen=True)
+class Experiment:
+    """One experiment file, validated."""
+
+    experiment: ExperimentInfo = ExperimentInfo()
+    plant: PlantConfig = PlantConfig()
+    drive: DriveConfig = DriveConfig()
+    trajectory: TrajectoryConfig = Eq33Trajectory()  # type: ignore[assignment]
+    controllers: ControllersConfig = ControllersConfig()
+    runtime: RuntimeConfig = RuntimeConfig()
+    sweep: SweepConfig | None = None
+
+    @property
+    def period(self) -> float:
+        return 1.0 / self.experiment.rate_hz
+
+    @property
+    def ticks(self) -> int:
+        return int(round(self.experiment.duration * self.experiment.rate_hz))
+
+    @property
+    def max_missed_replies(self) -> int:
+        n = self.runtime.max_missed_replies
+        return n if n is not None else max(1, int(round(0.010 * self.experiment.rate_hz)))
+
+    def controller(self, name: str) -> Any:
+        cfg = getattr(self.controllers, name, None)
+        if cfg is None:
+            raise ConfigError(f"controller {name!r} has no settings in this experiment (controllers.{name})")
+        return cfg
+
+    def to_dict(self) -> dict[str, Any]:
+        return to_plain(self)  # type: ignore[no-any-return]
+
+
+@dataclass(frozen=True)
+class DrivePlantFile:
+    """What ``python -m firmware_sim --plant FILE`` reads: the plant and drive sections (and a seed)."""
+
+    plant: PlantConfig = PlantConfig()
+    drive: DriveConfig = DriveConfig()
+    seed: int = 1
+    rate_hz: float = field(default=1000.0, metadata=_m("the controller's rate (for the watchdog)", "Hz", gt=0))
+
+
+# ------------------------------------------------------------------------------------- loading
+def read_yaml(path: str | Path) -> Any:
+    """Read a YAML file with the safe loader; a missing or malformed file is a ConfigError."""
+    p = Path(path)
+    try:
+        text = p.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise ConfigError(f"{p}: no such file") from None
+    except IsADirectoryError:
+        raise ConfigError(f"{p}: is a directory, not a YAML file") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ConfigError(f"{p}: cannot read: {exc}") from exc
+    try:
+        data = yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None)
+        where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark is not None else ""
+        problem = getattr(exc, "problem", None) or str(exc).splitlines()[0]
+        raise ConfigError(f"{p}: malformed YAML{where}: {problem}") from exc
+    return {} if data is None else data
+
+
+def parse_override(text: str) -> tuple[str, Any]:
+    """``KEY=VALUE`` -> (key, value); the value is read as YAML (``1e3``, ``null``, ``[0, 1]``...)."""
+    if "=" not in text:
+        raise ConfigError(f"--set {text!r}: expected KEY=VALUE")
+    key, _, raw = text.partition("=")
+    key = key.strip()
+    if not key or any(not part for part in key.split(".")):
+        raise ConfigError(f"--set {text!r}: bad key path")
+    try:
+        value = yaml.safe_load(raw) if raw.strip() else ""
+    except yaml.YAMLError as exc:
+        raise ConfigError(f"--set {text!r}: value is not valid YAML") from exc
+    return key, value
+
+
+def _set_path(raw: dict[str, Any], parts: list[str], value: Any, label: str) -> None:
+    node = raw
+    for part in parts[:-1]:
+        nxt = node.get(part)
+        if nxt is None:
+            nxt = node[part] = {}
+        if not isinstance(nxt, dict):
+            raise ConfigError(f"--set {label}: {part} is not a mapping")
+        node = nxt
+    node[parts[-1]] = value
+
+
+def apply_overrides(
+    raw: dict[str, Any], overrides: list[tuple[str, Any]], selected: tuple[str, ...] = ()
+) -> dict[str, Any]:
+    """A copy of ``raw`` with every override applied; a path the schema does not have is an error."""
+    out = copy.deepcopy(raw)
+    for key, value in overrides:
+        parts = key.split(".")
+        label = f"{key}={value!r}"
+        if parts[0] == "controller":
+            if len(parts) < 2:
+                raise ConfigError(f"--set {label}: controller.KEY needs a key")
+            names = selected or CONTROLLER_NAMES
+            targets = []
+            for name in names:
+                try:
+                    field_type(Experiment, ["controllers", name, *parts[1:]])
+                except KeyError:
+                    continue
+                targets.append(name)
+            if not targets:
+                raise ConfigError(
+                    f"--set {key}: no selected controller ({', '.join(names)}) has a setting {'.'.join(parts[1:])!r}"
+                )
+            for name in targets:
+                _set_path(out, ["controllers", name, *parts[1:]], value, label)
+            continue
+        try:
+            field_type(Experiment, parts)
+        except KeyError as exc:
+            raise ConfigError(f"--set {key}: no such setting ({exc.args[0]} does not exist)") from None
+        _set_path(out, parts, value, label)
+    return out
+
+
+def load_experiment(
+    path: str | Path, overrides: list[str] | None = None, selected: tuple[str, ...] = ()
+) -> Experiment:
+    """Read, override and validate an experiment file."""
+    raw = read_yaml(path)
+    if not isinstance(raw, dict):
+        raise ConfigError(f"{path}: the top level must be a mapping of sections")
+    parsed = [parse_override(o) for o in (overrides or [])]
+    raw = apply_overrides(raw, parsed, selected)
+    label = str(path) if not parsed else f"{path} (with --set)"
+    return Loader(label).load(Experiment, raw)
+
+
+def experiment_from_dict(data: dict[str, Any], source: str = "<config>") -> Experiment:
+    return Loader(source).load(Experiment, data)
+
+
+def load_drive_file(path: str | Path) -> DrivePlantFile:
+    """The drive's ``--plant FILE``: a plant/drive file, or an experiment file (its plant and drive)."""
+    raw = read_yaml(path)
+    if not isinstance(raw, dict):
+        raise ConfigError(f"{path}: the top level must be a mapping")
+    if "experiment" in raw or "controllers" in raw or "trajectory" in raw:
+        exp = Loader(str(path)).load(Experiment, raw)
+        return DrivePlantFile(exp.plant, exp.drive, exp.experiment.seed, exp.experiment.rate_hz)
+    return Loader(str(path)).load(DrivePlantFile, raw)
+
+
+def replace(obj: Any, **changes: Any) -> Any:
+    return dataclasses.replace(obj, **changes)

@@ -1,0 +1,436 @@
+"""The controller's loop: read -> update -> write, once per tick, against a drive on a bus.
+
+One run = handshake (the drive's heartbeat seen, fault reset if needed, enable), ``ticks`` control
+periods, disable. Each tick k:
+
+1. (realtime) wait for the absolute deadline ``start + k L`` (sleep, then spin); lateness is the
+   time the tick actually started after it;
+2. the law computes the torque from the newest measurement (the reply to command k-1);
+3. TORQUE_CMD k goes out (clamped by the law, refused if not finite);
+4. the replies to command k (ENCODER, FT_FORCE, FT_TORQUE) are awaited until the reply timeout
+   (realtime) or the lockstep timeout; other frames are sorted and counted on the way.
+
+A reply that never comes leaves the measurement held (stale) for the next tick; too many in a row,
+a drive FAULT, or a non-finite torque end the run safely: torque-off command, the log finished with
+a fault record, :class:`~tdc_hil.errors.BenchFault` raised.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections import Counter
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any, Literal
+
+import numpy as np
+
+from . import rt
+from .bus import BusPort
+from .busload import frame_bits
+from .config import Experiment
+from .controllers import ControlLaw, Measurement
+from .errors import BenchFault, CodecError
+from .frames import (
+    Codec,
+    Control,
+    DriveFault,
+    DriveState,
+    Encoder,
+    FaultCode,
+    FtForce,
+    FtTorque,
+    Function,
+    Heartbeat,
+    classify,
+)
+from .stats import error_metrics, percentiles_us
+
+Mode = Literal["realtime", "lockstep"]
+
+COMMON_FIELDS = (
+    "tick", "t", "theta_d", "thetad_d", "thetadd_d", "theta", "velocity", "acceleration",
+    "torque", "interaction_torque", "error", "lateness", "rtt", "stale", "seq",
+)
+
+
+class FrameCounters:
+    """What the controller saw on the bus besides the replies it waited for."""
+
+    def __init__(self) -> None:
+        self.c: Counter[str] = Counter()
+
+    def __getitem__(self, key: str) -> int:
+        return self.c[key]
+
+    def add(self, key: str, n: int = 1) -> None:
+        self.c[key] += n
+
+    def as_dict(self) -> dict[str, int]:
+        keys = ("replies", "late_replies", "duplicate_replies", "future_replies", "bad_frames",
+                "unknown_frames", "foreign_frames", "foreign_commands", "heartbeats", "fault_frames")
+        return {k: int(self.c[k]) for k in keys}
+
+
+class BusLoadMeter:
+    """A frame listener: counts frames per id and the exact bit length of a sample of them."""
+
+    SAMPLE_EVERY = 16
+
+    def __init__(self) -> None:
+        self.count: Counter[int] = Counter()
+        self.samples: dict[int, list[int]] = {}
+        self._n = 0
+
+    def __call__(self, ts: float, fid: int, data: bytes, is_tx: bool) -> None:
+        self.count[fid] += 1
+        self._n += 1
+        if self._n % self.SAMPLE_EVERY == 1 or fid not in self.samples:
+            if fid < 0x800:
+                self.samples.setdefault(fid, []).append(frame_bits(fid, data))
+
+    def load_percent(self, duration: float, bitrate: float = 1e6) -> float:
+        if duration <= 0:
+            return 0.0
+        bits = 0.0
+        for fid, n in self.count.items():
+            s = self.samples.get(fid)
+            per = (sum(s) / len(s)) if s else 130.0  # extended / remote / junk ids: roughly a full frame
+            bits += n * per
+        return 100.0 * bits / (bitrate * duration)
+
+    def per_tick_bits(self, ticks: int) -> float:
+        return sum(self.count[f] * (sum(s) / len(s)) for f, s in self.samples.items()) / max(ticks, 1)
+
+
+@dataclass
+class RunResult:
+    controller: str
+    experiment: str
+    mode: str
+    bus: str
+    ticks: int
+    metrics: dict[str, Any]
+    timing: dict[str, Any]
+    bus_load_pct: float
+    frames: dict[str, int]
+    drive_pid: int | None
+    fault: str | None = None
+    mcap: str | None = None
+    extra: dict[str, Any] = field(default_factory=dict)
+
+    def as_json(self) -> dict[str, Any]:
+        out: dict[str, Any] = {"controller": self.controller, "experiment": self.experiment, **self.metrics,
+                               "ticks": self.ticks, "mode": self.mode, "bus": self.bus, "timing": self.timing,
+                               "bus_load_pct": self.bus_load_pct, "frames": self.frames,
+                               "drive_pid": self.drive_pid}
+        if self.fault:
+            out["fault"] = self.fault
+        if self.mcap is not None:
+            out["mcap"] = self.mcap
+        out.update(self.extra)
+        return out
+
+
+class TickSink:
+    """Where finished ticks go (the MCAP logger implements it; NullSink drops them)."""
+
+    def tick(self, row: np.ndarray) -> None: ...
+
+
+class NullSink(TickSink):
+    def tick(self, row: np.ndarray) -> None:
+        pass
+
+
+class ControllerNode:
+    """Runs one law against one drive over one bus port."""
+
+    def __init__(self, exp: Experiment, law: ControlLaw, port: BusPort, mode: Mode,
+                 sink: TickSink | None = None, pump: Callable[[], None] | None = None,
+                 stop_requested: Callable[[], bool] = lambda: False) -> None:
+        self.exp = exp
+        self.law = law
+        self.port = port
+        self.mode = mode
+        self.sink = sink or NullSink()
+        self.pump = pump
+        self.stop_requested = stop_requested
+        d = exp.drive
+        self.codec = Codec(d.encoder_counts_per_rev)
+        self.node = d.node_id
+        self.sensor_node = d.ft_sensor.node_id
+        self.lever_arm = exp.plant.length
+        self.impedance = exp.experiment.task == "impedance"
+        self.period = exp.period
+        self.counters = FrameCounters()
+        self.busload = BusLoadMeter()
+        port.listeners.append(self.busload)
+        self.seq = 0
+        self.drive_state: int | None = None
+        self.drive_fault: DriveFault | None = None
+        self.last_heartbeat: float | None = None
+        self.notes: list[str] = []
+        # reply bookkeeping for the command in flight
+        self._want_seq = -1
+        self._got_encoder: Encoder | None = None
+        self._got_force: FtForce | None = None
+        self._got_moment: FtTorque | None = None
+        self._replied_seqs: set[int] = set()
+        self.terms = law.term_names
+        self.fields = COMMON_FIELDS + tuple(self.terms)
+
+    # -- receiving -----------------------------------------------------------------------------
+    def _recv(self, timeout: float) -> tuple[int, bytes, float] | None:
+        if self.pump is not None:
+            frame = self.port.recv(0.0)
+            if frame is not None:
+                return frame
+            self.pump()
+            return self.port.recv(0.0)
+        return self.port.recv(timeout)
+
+    def _sort(self, fid: int, data: bytes) -> None:
+        """File one received frame: a reply, a heartbeat, a fault, or something to count."""
+        entry = classify(fid)
+        if entry is None:
+            self.counters.add("unknown_frames")
+            return
+        function, node = entry
+        mine = node == self.node or (node == self.sensor_node and function in (Function.FT_FORCE, Function.FT_TORQUE))
+        if not mine:
+            self.counters.add("foreign_frames")
+            return
+        try:
+            value = self.codec.decode(fid, data)
+        except CodecError:
+            self.counters.add("bad_frames")
+            return
+        if function is Function.TORQUE_CMD:
+            self.counters.add("foreign_commands")
+            return
+        if function is Function.HEARTBEAT:
+            assert isinstance(value, Heartbeat)
+            if value.node == self.node:
+                self.last_heartbeat = time.monotonic()
+                self.drive_state = value.state
+            self.counters.add("heartbeats")
+            return
+        if function is Function.FAULT:
+            assert isinstance(value, DriveFault)
+            self.counters.add("fault_frames")
+            self.drive_fault = value
+            self.drive_state = value.state
+            return
+        seq = value.seq  # type: ignore[union-attr]
+        if seq != self._want_seq:
+            delta = (self._want_seq - seq) & 0xFFFF
+            if 0 < delta < 0x8000:
+                if function is Function.ENCODER:
+                    self.counters.add("late_replies" if seq not in self._replied_seqs else "duplicate_replies")
+                    self._replied_seqs.add(seq)
+            else:
+                self.counters.add("future_replies")
+            return
+        if function is Function.ENCODER:
+            assert isinstance(value, Encoder)
+            if self._got_encoder is not None:
+                self.counters.add("duplicate_replies")
+                return
+            self._got_encoder = value
+            self.drive_state = value.status & 0x03
+            self._replied_seqs.add(seq)
+            self.counters.add("replies")
+        elif function is Function.FT_FORCE:
+            self._got_force = value  # type: ignore[assignment]
+        else:
+            self._got_moment = value  # type: ignore[assignment]
+
+    def _reply_complete(self) -> bool:
+        return self._got_encoder is not None and self._got_force is not None and self._got_moment is not None
+
+    def _await_reply(self, until: float) -> float | None:
+        """Receive until the reply to the command in flight is complete or ``until`` (perf_counter)."""
+        while True:
+            now = time.perf_counter()
+            remaining = until - now
+            frame = self._recv(max(0.0, remaining))
+            if frame is None:
+                if self.pump is not None or time.perf_counter() >= until:
+                    return None
+                continue
+            self._sort(frame[0], frame[1])
+            if self._reply_complete():
+                return time.perf_counter()
+            if self.drive_fault is not None and self._got_encoder is None and self.pump is None:
+                # a fault frame came; the encoder reply (with FAULT status) normally follows at once
+                continue
+
+    def _send_command(self, torque: float, control: int) -> float:
+        self.seq = (self.seq + 1) & 0xFFFF
+        self._want_seq = self.seq
+        self._got_encoder = self._got_force = self._got_moment = None
+        fid, data = self.codec.torque_command(self.node, self.seq, torque, control)
+        self.port.send(fid, data)
+        return time.perf_counter()
+
+    # -- phases --------------------------------------------------------------------------------
+    def handshake(self) -> Encoder:
+        """Wait for the drive's heartbeat, reset a fault if there is one, enable; the first sample."""
+        timeout = self.exp.runtime.handshake_timeout
+        deadline = time.perf_counter() + timeout
+        while self.last_heartbeat is None:
+            if self.stop_requested():
+                raise BenchFault("interrupted", "interrupted during the handshake")
+            if time.perf_counter() > deadline:
+                raise BenchFault("no_drive", f"no heartbeat from drive node {self.node} within {timeout:g} s "
+                                 f"on bus {self.port.spec}")
+            frame = self._recv(0.05)
+            if frame is not None:
+                self._sort(frame[0], frame[1])
+        control = Control.ENABLE
+        if self.drive_state == DriveState.FAULT or self.drive_fault is not None:
+            code = FaultCode(self.drive_fault.code).name if self.drive_fault else "unknown"
+            self.notes.append(f"drive node {self.node} was in FAULT ({code}); sent a fault reset")
+            control |= Control.FAULT_RESET
+            self.drive_fault = None
+        for _ in range(3):
+            self._send_command(0.0, control)
+            limit = self.exp.runtime.lockstep_timeout if self.mode == "lockstep" else 0.5
+            if self._await_reply(time.perf_counter() + limit) is not None or self._got_encoder is not None:
+                enc = self._got_encoder
+                assert enc is not None
+                if enc.status & 0x03 == DriveState.ENABLED:
+                    self.drive_fault = None
+                    return enc
+                control = Control.ENABLE | Control.FAULT_RESET
+        state = "no reply" if self._got_encoder is None else DriveState(self._got_encoder.status & 0x03).name
+        raise BenchFault("enable_failed", f"drive node {self.node} did not enable ({state})")
+
+    def disable(self) -> None:
+        """Torque off. Best effort: the drive's watchdog covers the case where this is not heard."""
+        try:
+            self._send_command(0.0, Control.NONE)
+            self._await_reply(time.perf_counter() + (0.2 if self.mode == "realtime" else 1.0))
+        except Exception as exc:  # noqa: BLE001 - the run is ending; say it and go on
+            self.notes.append(f"disable command not confirmed: {exc}")
+
+    def run(self) -> tuple[np.ndarray, str | None]:
+        """Handshake, the ticks, disable. Returns (tick table, fault cause or None)."""
+        exp, law = self.exp, self.law
+        n = exp.ticks
+        rows = np.zeros((n, len(self.fields)), dtype=np.float64)
+        first = self.handshake()
+        law.reset()
+        position = self.codec.position(first.counts)
+        tau_s = self._interaction()
+        stale = False
+        realtime = self.mode == "realtime"
+        period = self.period
+        reply_timeout = exp.runtime.reply_timeout if realtime else exp.runtime.lockstep_timeout
+        max_missed = exp.max_missed_replies
+        missed_in_row = 0
+        fault: str | None = None
+        clock = rt.DeadlineClock(period, exp.runtime.spin)
+        k = 0
+        sink = self.sink
+        with rt.gc_held():
+            clock.start = time.perf_counter() + (0.002 if realtime else 0.0)
+            self.loop_started = clock.start
+            for k in range(n):
+                if realtime:
+                    deadline = clock.deadline(k)
+                    started = clock.wait_until(deadline)
+                    lateness = started - deadline
+                else:
+                    lateness = 0.0
+                t = k * period
+                torque = law.step(Measurement(t, position, tau_s, stale))
+                if not (isinstance(torque, float) and math.isfinite(torque)):
+                    fault = f"controller computed a non-finite torque ({torque}) at t={t:.3f} s"
+                    rows = rows[:k]
+                    break
+                sent = self._send_command(torque, Control.ENABLE)
+                got = self._await_reply(sent + reply_timeout)
+                if self._got_encoder is not None:
+                    rtt = (got if got is not None else time.perf_counter()) - sent
+                    position = self.codec.position(self._got_encoder.counts)
+                    stale = False
+                    missed_in_row = 0
+                else:
+                    rtt = math.nan
+                    stale = True
+                    missed_in_row += 1
+                if self._got_force is not None:
+                    tau_s = self._interaction()
+                d = law.desired
+                row = rows[k]
+                row[:15] = (k, t, d[0], d[1], d[2], law.position, law.velocity, law.acceleration,
+                            torque, law.interaction_torque, law.error, lateness, rtt, float(stale), self.seq)
+                if self.terms:
+                    row[15:] = law.terms()
+                sink.tick(row)
+                if self.drive_fault is not None or (self._got_encoder is not None
+                                                    and self._got_encoder.status & 0x03 != DriveState.ENABLED):
+                    fault = self._drive_fault_text()
+                    rows = rows[: k + 1]
+                    break
+                if missed_in_row >= max_missed:
+                    fault = (f"drive node {self.node} lost: {missed_in_row} replies missed in a row "
+                             f"({missed_in_row * period * 1e3:.0f} ms) at t={t:.3f} s")
+                    rows = rows[: k + 1]
+                    break
+                if self.stop_requested():
+                    rows = rows[: k + 1]
+                    fault = "interrupted"
+                    break
+        self.loop_ended = time.perf_counter()
+        self.disable()
+        return rows, fault
+
+    def _interaction(self) -> float:
+        """tau_s about the joint from the F/T tangential force (zero in motion tasks is the law's job)."""
+        f = self._got_force
+        return 0.0 if f is None else f.fy * self.lever_arm
+
+    def _drive_fault_text(self) -> str:
+        f = self.drive_fault
+        if f is not None:
+            code = FaultCode(f.code).name if f.code in FaultCode._value2member_map_ else str(f.code)
+            detail = f" (position {f.detail / 1000:.3f} rad)" if f.code == FaultCode.POSITION_LIMIT else ""
+            return f"drive node {self.node} faulted: {code}{detail}"
+        state = self._got_encoder.status & 0x03 if self._got_encoder is not None else -1
+        return f"drive node {self.node} left ENABLED (state {DriveState(state).name if state >= 0 else '?'})"
+
+    # -- summary -------------------------------------------------------------------------------
+    def summarise(self, rows: np.ndarray, fault: str | None, drive_pid: int | None, bus: str) -> RunResult:
+        col = {name: i for i, name in enumerate(self.fields)}
+        n = rows.shape[0]
+        realtime = self.mode == "realtime"
+        lateness = rows[:, col["lateness"]]
+        rtt = rows[:, col["rtt"]]
+        missed = int(np.isnan(rtt).sum())
+        late = self.counters["late_replies"]
+        wall = max(getattr(self, "loop_ended", 0.0) - getattr(self, "loop_started", 0.0), 1e-9)
+        if realtime and n > 1:
+            # tick k started at start + k L + lateness_k
+            span = (n - 1) * self.period + lateness[-1] - lateness[0]
+            rate = (n - 1) / span
+        else:
+            rate = n / wall
+        timing: dict[str, Any] = {
+            "rate_hz": round(rate, 3),
+            "lateness_us": percentiles_us(lateness) if realtime else {"p50": None, "p99": None, "max": None},
+            "rtt_us": percentiles_us(rtt),
+            "missed_deadlines": int((lateness >= self.period).sum()) if realtime else 0,
+            "late_replies": late,
+            "lost_replies": max(0, missed - late),
+            "wall_s": round(wall, 4),
+            "realtime_factor": round(n * self.period / wall, 3),
+        }
+        return RunResult(
+            controller=self.law.name, experiment=self.exp.experiment.name, mode=self.mode, bus=bus,
+            ticks=n, metrics=error_metrics(rows[:, col["error"]]), timing=timing,
+            bus_load_pct=round(self.busload.load_percent(max(n, 1) * self.period), 3),
+            frames=self.counters.as_dict(), drive_pid=drive_pid, fault=fault)
