@@ -84,8 +84,10 @@ def parse_bus_spec(text: str | None) -> BusSpec:
 
 def namespace_is_isolated() -> bool:
     """True when this network namespace has no interface but loopback (multicast cannot leave)."""
+    import socket
+
     try:
-        names = os.listdir("/sys/class/net")
+        names = [name for _, name in socket.if_nameindex()]  # this namespace's links (sysfs may not be)
     except OSError:
         return False
     return all(n == "lo" for n in names)

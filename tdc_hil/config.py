@@ -115,7 +115,7 @@ class DriveConfig:
     node_id: int = field(default=1, metadata=_m("CAN node id", ge=1, le=0x0F))
     torque_limit: float = field(default=300.0, metadata=_m("saturation of the applied torque", "Nm", gt=0))
     position_limits: tuple[float, float] = (-3.0, 3.0)
-    watchdog_periods: int = field(default=20, metadata=_m("command timeout in control periods", ge=1))
+    watchdog_periods: int = field(default=100, metadata=_m("command timeout in control periods", ge=1))
     encoder_counts_per_rev: int = field(default=1 << 20, metadata=_m("", "counts/rev", ge=16, le=1 << 24))
     brake_when_disabled: bool = True
     heartbeat_interval: float = field(default=0.1, metadata=_m("", "s", gt=0))

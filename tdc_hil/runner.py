@@ -321,11 +321,6 @@ class ControllerNode:
         exp, law = self.exp, self.law
         n = exp.ticks
         rows = np.zeros((n, len(self.fields)), dtype=np.float64)
-        first = self.handshake()
-        law.reset()
-        position = self.codec.position(first.counts)
-        tau_s = self._interaction()
-        stale = False
         realtime = self.mode == "realtime"
         period = self.period
         reply_timeout = exp.runtime.reply_timeout if realtime else exp.runtime.lockstep_timeout
@@ -336,7 +331,13 @@ class ControllerNode:
         k = 0
         sink = self.sink
         with rt.gc_held():
-            clock.start = time.perf_counter() + (0.002 if realtime else 0.0)
+            first = self.handshake()
+            law.reset()
+            position = self.codec.position(first.counts)
+            tau_s = self._interaction()
+            stale = False
+            # the first deadline follows the enable command by about one period (well inside the watchdog)
+            clock.start = time.perf_counter() + (0.5 * period if realtime else 0.0)
             self.loop_started = clock.start
             for k in range(n):
                 if realtime:

@@ -24,12 +24,16 @@ DEFAULT_LOG_DIR = "logs"
 
 
 def versions() -> dict[str, str]:
-    import can
-    import mcap
-    import numpy
+    from importlib.metadata import PackageNotFoundError, version
 
-    return {"tdc_hil": __version__, "python_can": can.__version__, "numpy": numpy.__version__,
-            "mcap": getattr(mcap, "__version__", "unknown"), "python": platform.python_version()}
+    def v(dist: str) -> str:
+        try:
+            return version(dist)
+        except PackageNotFoundError:
+            return "unknown"
+
+    return {"tdc_hil": __version__, "python_can": v("python-can"), "numpy": v("numpy"), "mcap": v("mcap"),
+            "python": platform.python_version()}
 
 
 def log_name(exp: Experiment, controller: str, started: float) -> str:

@@ -13,4 +13,4 @@ drive:
   node_id: 1
   torque_limit: 300.0
   position_limits: [-3.0, 3.0]
-  watchdog_periods: 20
+  watchdog_periods: 100

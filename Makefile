@@ -1,0 +1,39 @@
+# tdc-hil: everything a fresh machine with python3 and make needs.
+#   make run              create .venv, install, run the section 4 comparison (PID, AFC, TDCIVF)
+#   make test             create .venv with the test extra, run the whole suite
+#   make test-socketcan   run the SocketCAN-marked tests on a real vcan0 (native, or in a qemu VM)
+PYTHON ?= python3
+VENV   ?= .venv
+PY     := $(VENV)/bin/python
+STAMP  := $(VENV)/.installed
+
+.PHONY: run test test-socketcan bench lint dbc clean
+
+$(STAMP): pyproject.toml
+	$(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install --quiet --upgrade pip
+	$(PY) -m pip install --quiet -e '.[test]'
+	touch $(STAMP)
+
+run: $(STAMP)
+	$(VENV)/bin/tdc-hil run --experiment configs/experiments/paper_s4.yaml --controller pid,afc,tdcivf
+
+# The suite runs inside a private network namespace (loopback + a multicast route), so the
+# two-process tests over udp_multicast never put multicast on the host's network.
+test: $(STAMP)
+	$(VENV)/bin/tdc-hil netns -- $(PY) -m pytest -q
+
+test-socketcan: $(STAMP)
+	$(PYTHON) scripts/socketcan_runner.py --venv $(VENV) -- -m socketcan -q -rA tests
+
+bench: $(STAMP)
+	$(VENV)/bin/tdc-hil netns -- $(PY) -m benchmarks
+
+lint: $(STAMP)
+	$(VENV)/bin/ruff check tdc_hil firmware_sim tests benchmarks
+
+dbc: $(STAMP)
+	$(VENV)/bin/tdc-hil dbc -o configs/tdc_hil.dbc
+
+clean:
+	rm -rf $(VENV) build *.egg-info .pytest_cache

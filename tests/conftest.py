@@ -1,0 +1,59 @@
+"""Shared fixtures. The suite is meant to run inside a private network namespace (``make test``
+does that); tests that put udp_multicast on a bus check it and wrap their subprocesses otherwise."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parent.parent
+EXPERIMENTS = ROOT / "configs" / "experiments"
+S3 = EXPERIMENTS / "paper_s3.yaml"
+S4 = EXPERIMENTS / "paper_s4.yaml"
+IN_VM = os.environ.get("TDC_HIL_IN_VM") == "1"
+
+
+def multicast_group(worker: str = "") -> str:
+    """A multicast group per test process, so parallel or leftover runs never share a bus."""
+    n = (os.getpid() % 200) + 10
+    return f"239.74.{n}.{(hash(worker) % 200) + 10}"
+
+
+def cli(*args: str, timeout: float = 300, env: dict[str, str] | None = None,
+        isolated: bool = False) -> subprocess.CompletedProcess[str]:
+    """Run ``tdc-hil ARGS`` as a user would; ``isolated`` wraps it in a private network namespace."""
+    cmd = [sys.executable, "-m", "tdc_hil", *args]
+    if isolated:
+        from tdc_hil.netns import isolated_command
+
+        cmd = isolated_command(cmd)
+    full_env = dict(os.environ)
+    full_env.update(env or {})
+    return subprocess.run(cmd, capture_output=True, text=True, timeout=timeout, cwd=ROOT, env=full_env)
+
+
+def cli_json(*args: str, **kw) -> dict:  # type: ignore[no-untyped-def]
+    proc = cli(*args, "--json", **kw)
+    assert proc.returncode == 0, proc.stderr
+    return json.loads(proc.stdout)
+
+
+def assert_one_line_error(proc: subprocess.CompletedProcess[str], status: int = 2) -> str:
+    """The contract for user errors: exit status, one line on stderr, no traceback."""
+    assert proc.returncode == status, (proc.returncode, proc.stdout, proc.stderr)
+    lines = [ln for ln in proc.stderr.splitlines() if ln.strip()]
+    assert len(lines) == 1, proc.stderr
+    assert "Traceback" not in proc.stderr
+    return lines[0]
+
+
+@pytest.fixture()
+def tmp_logs(tmp_path: Path) -> Path:
+    d = tmp_path / "logs"
+    d.mkdir()
+    return d

@@ -1,0 +1,137 @@
+"""The simulated drive as a CAN node: state machine, saturation, limits, watchdog, bad frames."""
+
+from __future__ import annotations
+
+import pytest
+
+from firmware_sim.drive import TRANSITIONS, DriveNode, Event
+from tdc_hil.config import DriveConfig, DrivePlantFile, FaultInjectionConfig, PlantConfig
+from tdc_hil.frames import Codec, Control, DriveFault, DriveState, Encoder, FaultCode, FtForce, Status
+
+codec = Codec()
+
+
+class FakeClock:
+    def __init__(self) -> None:
+        self.t = 100.0
+
+    def __call__(self) -> float:
+        return self.t
+
+
+def make(mode: str = "lockstep", **drive: object):  # type: ignore[no-untyped-def]
+    sent: list[tuple[int, bytes]] = []
+    clock = FakeClock()
+    cfg = DrivePlantFile(PlantConfig(coulomb=0.0, viscous=1.0, gravity=0.0, spring=0.0),
+                         DriveConfig(**drive), seed=3, rate_hz=1000.0)  # type: ignore[arg-type]
+    node = DriveNode(cfg, lambda i, d: sent.append((i, d)), clock, mode)  # type: ignore[arg-type]
+    return node, sent, clock
+
+
+def command(node: DriveNode, seq: int, torque: float, control: int = Control.ENABLE) -> None:
+    node.handle_frame(*codec.torque_command(node.node, seq, torque, control))
+
+
+def replies(sent: list[tuple[int, bytes]]) -> list[object]:
+    return [codec.decode(i, d) for i, d in sent]
+
+
+def test_transition_table_is_the_whole_state_machine() -> None:
+    assert TRANSITIONS[(DriveState.DISABLED, Event.ENABLE)] is DriveState.ENABLED
+    assert TRANSITIONS[(DriveState.FAULT, Event.RESET)] is DriveState.DISABLED
+    assert (DriveState.FAULT, Event.ENABLE) not in TRANSITIONS  # a fault must be reset first
+
+
+def test_every_command_is_answered_with_encoder_and_ft() -> None:
+    node, sent, _ = make()
+    command(node, 1, 0.0)
+    enc, force, moment = replies(sent)
+    assert isinstance(enc, Encoder) and enc.seq == 1 and enc.state is DriveState.ENABLED
+    assert isinstance(force, FtForce) and force.seq == 1 and moment.seq == 1  # type: ignore[attr-defined]
+    assert node.plant.time == pytest.approx(1e-3)  # lockstep: one period per command
+
+
+def test_torque_is_saturated_and_flagged() -> None:
+    node, sent, _ = make(torque_limit=50.0)
+    command(node, 1, 80.0)
+    assert node.applied_torque == 50.0
+    enc = replies(sent)[0]
+    assert enc.status & Status.SATURATED  # type: ignore[attr-defined]
+    assert node.counters.saturated == 1
+
+
+def test_position_limit_faults_and_takes_torque_off() -> None:
+    node, sent, _ = make(position_limits=(-0.01, 0.01), torque_limit=300.0)
+    for seq in range(1, 200):
+        command(node, seq, 100.0)
+        if node.state is DriveState.FAULT:
+            break
+    assert node.state is DriveState.FAULT and node.fault_code is FaultCode.POSITION_LIMIT
+    faults = [v for v in replies(sent) if isinstance(v, DriveFault)]
+    assert faults and faults[0].code == FaultCode.POSITION_LIMIT
+    command(node, seq + 1, 100.0)  # ignored: not enabled
+    assert node.applied_torque == 0.0 and node.state is DriveState.FAULT
+    command(node, seq + 2, 0.0, Control.FAULT_RESET)
+    assert node.state is DriveState.DISABLED
+
+
+def test_watchdog_realtime_takes_torque_off_and_accepts_a_reset() -> None:
+    node, sent, clock = make("realtime", watchdog_periods=20)
+    command(node, 1, 5.0)
+    clock.t += 0.010
+    node.poll()
+    assert node.state is DriveState.ENABLED
+    clock.t += 0.011  # 21 ms since the last command
+    node.poll()
+    assert node.state is DriveState.FAULT and node.fault_code is FaultCode.WATCHDOG
+    assert node.applied_torque == 0.0
+    assert any(isinstance(v, DriveFault) and v.code == FaultCode.WATCHDOG for v in replies(sent))
+    command(node, 2, 0.0, Control.FAULT_RESET | Control.ENABLE)
+    assert node.state is DriveState.ENABLED
+
+
+def test_stale_duplicate_and_out_of_order_commands_are_dropped() -> None:
+    node, sent, _ = make()
+    command(node, 10, 1.0)
+    n = len(sent)
+    command(node, 10, 1.0)      # duplicate
+    command(node, 9, 1.0)       # older
+    assert len(sent) == n and node.counters.stale_commands == 2
+    command(node, 13, 1.0)      # a gap of two
+    assert node.counters.skipped_commands == 2 and len(sent) == n + 3
+
+
+def test_junk_frames_are_counted_and_change_nothing() -> None:
+    node, sent, _ = make()
+    command(node, 1, 2.0)
+    before = (node.applied_torque, node.plant.time, len(sent))
+    fid, data = codec.torque_command(1, 2, 50.0, Control.ENABLE)
+    node.handle_frame(fid, data[:7] + bytes([data[7] ^ 0xFF]))   # bad crc
+    node.handle_frame(fid, data[:6])                              # wrong dlc
+    node.handle_frame(0x7FF, bytes(8))                            # unknown id
+    node.handle_frame(*codec.torque_command(2, 2, 50.0, 1))        # another node's command
+    node.handle_frame(0x80000123, bytes(8))                       # extended id
+    assert (node.applied_torque, node.plant.time, len(sent)) == before
+    c = node.counters
+    assert (c.bad_frames, c.unknown_frames, c.foreign_frames) == (2, 2, 1)
+
+
+def test_fault_injection_drops_and_delays_replies_reproducibly() -> None:
+    def run() -> tuple[int, int]:
+        node, sent, clock = make("realtime", faults=FaultInjectionConfig(drop_pct=20, delay_pct=10, delay=0.002))
+        for seq in range(1, 501):
+            command(node, seq, 0.0)
+            clock.t += 0.001
+            node.poll()
+        return node.counters.dropped_replies, node.counters.delayed_replies
+
+    dropped, delayed = run()
+    assert 60 < dropped < 140 and 20 < delayed < 80
+    assert run() == (dropped, delayed)
+
+
+def test_brake_holds_a_disabled_arm() -> None:
+    node, _, _ = make()
+    node.plant.position = 0.5
+    command(node, 1, 10.0, Control.NONE)
+    assert node.plant.position == 0.5 and node.applied_torque == 0.0

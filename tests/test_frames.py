@@ -1,0 +1,153 @@
+"""The frame map: golden (values, bytes) tables both ways, checks, and the DBC generated from it."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import pytest
+
+from tdc_hil.dbc import write_dbc
+from tdc_hil.errors import CodecError
+from tdc_hil.frames import (
+    Codec,
+    DriveFault,
+    Encoder,
+    FtForce,
+    FtTorque,
+    Function,
+    Heartbeat,
+    TorqueCommand,
+    classify,
+    crc8,
+)
+
+ROOT = Path(__file__).resolve().parent.parent
+codec = Codec(1 << 20)
+
+
+def crc8_bitwise(data: bytes) -> int:
+    """An independent (bit-at-a-time) CRC-8/SAE-J1850 to check the codec's table-driven one."""
+    c = 0xFF
+    for b in data:
+        c ^= b
+        for _ in range(8):
+            c = ((c << 1) ^ 0x1D) & 0xFF if c & 0x80 else (c << 1) & 0xFF
+    return c ^ 0xFF
+
+
+# (encode call, id, payload hex, decoded value)
+GOLDEN = [
+    (lambda: codec.torque_command(1, 0x0102, 1.5, 1), 0x201, "f049020002010194",
+     TorqueCommand(1, 0x0102, 1.5, 1)),
+    (lambda: codec.torque_command(2, 65535, -0.00001, 3), 0x202, "ffffffffffff03d5",
+     TorqueCommand(2, 65535, -0.00001, 3)),
+    (lambda: codec.encoder(1, 7, 123456, 0x05), 0x181, "40e20100070005b5", Encoder(1, 7, 123456, 0x05)),
+    (lambda: codec.encoder(1, 7, -5, 0x12), 0x181, "fbffffff07001217", Encoder(1, 7, -5, 0x12)),
+    (lambda: codec.ft_force(16, 9, 1.0, -2.5, 655.34), 0x290, "320083ffff7f0900", FtForce(16, 9, 1.0, -2.5, 655.34)),
+    (lambda: codec.ft_torque(16, 9, 0.001, -0.002, 0.0), 0x310, "0100feff00000900", FtTorque(16, 9, 0.001, -0.002, 0.0)),
+    (lambda: codec.fault(1, 2, 2, 8, 300, -1234), 0x081, "020002082c012efb", DriveFault(1, 2, 2, 8, 300, -1234)),
+    (lambda: codec.heartbeat(1, 1, 1, 255, 123456), 0x701, "010101ff40e20100", Heartbeat(1, 1, 1, 1, 255, 123456)),
+]
+
+
+@pytest.mark.parametrize("encode, fid, payload, value", GOLDEN)
+def test_golden_encode(encode, fid: int, payload: str, value) -> None:  # type: ignore[no-untyped-def]
+    got_id, got = encode()
+    assert (got_id, got.hex()) == (fid, payload)
+
+
+@pytest.mark.parametrize("encode, fid, payload, value", GOLDEN)
+def test_golden_decode(encode, fid: int, payload: str, value) -> None:  # type: ignore[no-untyped-def]
+    decoded = codec.decode(fid, bytes.fromhex(payload))
+    assert type(decoded) is type(value)
+    for a, b in zip(decoded, value):
+        assert a == pytest.approx(b, abs=1e-12)
+
+
+def test_crc() -> None:
+    assert crc8(b"123456789") == 0x4B  # the catalogue check value of CRC-8/SAE-J1850
+    for fid, hexdata in ((0x201, "f049020002010194"), (0x181, "40e20100070005b5")):
+        data = bytes.fromhex(hexdata)
+        assert data[7] == crc8_bitwise(fid.to_bytes(2, "little") + data[:7])
+
+
+def test_position_scaling_and_range() -> None:
+    assert codec.rad_per_count == pytest.approx(2 * math.pi / 2**20)
+    assert codec.counts(math.pi) == 2**19
+    assert codec.position(codec.counts(0.123456)) == pytest.approx(0.123456, abs=codec.rad_per_count / 2)
+    assert Codec(4096).counts(2 * math.pi) == 4096
+
+
+@pytest.mark.parametrize("fid, data, message", [
+    (0x201, bytes.fromhex("f049020002010195"), "bad crc"),
+    (0x202, bytes.fromhex("f049020002010194"), "bad crc"),       # copied to another node's id
+    (0x201, bytes.fromhex("f0490200020101"), "dlc 7"),
+    (0x201, bytes.fromhex("f04902000201f1" + "00"), "bad crc"),
+    (0x7FF, bytes(8), "not in the frame map"),
+    (0x181, bytes.fromhex("40e20100070003") + bytes([crc8(b"\x81\x01" + bytes.fromhex("40e20100070003"))]), "bad state"),
+    (0x701, bytes.fromhex("0101090040e20100"), "protocol version"),
+])
+def test_decoder_rejects(fid: int, data: bytes, message: str) -> None:
+    with pytest.raises(CodecError, match=message):
+        codec.decode(fid, data)
+
+
+def test_encoder_rejects_what_cannot_be_sent() -> None:
+    for bad in (math.nan, math.inf, -math.inf):
+        with pytest.raises(CodecError, match="non-finite"):
+            codec.torque_command(1, 1, bad, 1)
+        with pytest.raises(CodecError, match="non-finite"):
+            codec.ft_force(16, 1, bad, 0.0, 0.0)
+    with pytest.raises(CodecError, match="outside"):
+        codec.torque_command(1, 1, 1e6, 1)
+    assert codec.decode(*codec.ft_force(16, 1, 1e9, -1e9, 0.0))[2:4] == (655.34, -655.36)  # ADC saturation
+
+
+def test_id_map_has_room_for_several_nodes_and_no_overlap() -> None:
+    assert classify(0x201) == (Function.TORQUE_CMD, 1) and classify(0x20F) == (Function.TORQUE_CMD, 15)
+    assert classify(0x29F) == (Function.FT_FORCE, 31)
+    assert classify(0x280) is None and classify(0x123) is None
+    ids = [int(f) + n for f in Function for n in range(1, 32)]
+    assert all(i < 0x800 for i in ids)
+
+
+def test_dbc_decodes_what_the_codec_encoded() -> None:
+    cantools = pytest.importorskip("cantools")
+    db = cantools.database.load_string(write_dbc([1, 2], [16]), database_format="dbc")
+    fid, data = codec.torque_command(2, 77, -12.34567, 1)
+    assert db.decode_message(fid, data)["torque"] == pytest.approx(-12.34567, abs=1e-9)
+    fid, data = codec.encoder(1, 5, 2**18, 1)
+    msg = db.decode_message(fid, data, decode_choices=False)
+    assert msg["position"] == pytest.approx(math.pi / 2) and msg["seq"] == 5 and msg["status"] == 1
+    fid, data = codec.ft_force(16, 3, 10.0, -20.0, 0.5)
+    msg = db.decode_message(fid, data)
+    assert (msg["fx"], msg["fy"], msg["fz"]) == (pytest.approx(10.0), pytest.approx(-20.0), pytest.approx(0.5))
+    fid, data = codec.fault(1, 1, 2, 16, 9, 0)
+    assert str(db.decode_message(fid, data)["code"]) == "WATCHDOG"
+    for frame in db.messages:
+        assert frame.length == 8 and not frame.is_extended_frame
+    # and cantools encodes what the codec decodes
+    payload = db.encode_message("TORQUE_CMD_1", {"torque": 2.5, "seq": 3, "control": 1, "crc": 0})
+    assert codec.decode(0x201, payload[:7] + bytes([crc8(b"\x01\x02" + payload[:7])])).torque == pytest.approx(2.5)
+
+
+def test_shipped_dbc_matches_the_codec() -> None:
+    shipped = (ROOT / "configs" / "tdc_hil.dbc").read_text()
+    assert shipped == write_dbc(), "configs/tdc_hil.dbc is stale: run `make dbc`"
+
+
+def test_only_frames_packs_bytes() -> None:
+    """One place knows the bytes: no other module builds structs or imports python-can."""
+    offenders = []
+    for pkg in ("tdc_hil", "firmware_sim"):
+        for path in (ROOT / pkg).rglob("*.py"):
+            text = path.read_text()
+            rel = path.relative_to(ROOT).as_posix()
+            if "import can\n" in text or "from can " in text or "from can." in text:
+                if rel not in ("tdc_hil/bus.py", "tdc_hil/canfile.py"):
+                    offenders.append(f"{rel} imports can")
+            if "struct.Struct(" in text or "struct.pack(" in text:
+                if rel not in ("tdc_hil/frames.py", "tdc_hil/mcap_log.py", "tdc_hil/logfile.py"):
+                    offenders.append(f"{rel} packs bytes")
+    assert not offenders, offenders

@@ -1,0 +1,93 @@
+"""Two real processes talking CAN: the drive (firmware_sim) and the controller (tdc-hil run).
+
+Here the transport is python-can's udp_multicast inside a private network namespace whose only
+link is loopback (``make test`` runs the suite in one; otherwise each command is wrapped). The same
+tests run over SocketCAN where a vcan0 exists (``make test-socketcan`` provides one everywhere).
+Timing figures are checked for presence and sanity with wide margins only: the machine is shared;
+the targets live in ``benchmarks/``.
+"""
+
+from __future__ import annotations
+
+import os
+
+import pytest
+from conftest import IN_VM, S4, cli, cli_json
+
+UDP = "udp_multicast:239.74.163.2"
+SHORT = ["--set", "experiment.duration=1.5"]
+RELAXED = ["--set", "drive.watchdog_periods=500", "--set", "runtime.max_missed_replies=200"]
+
+pytestmark = pytest.mark.multiprocess
+
+
+def embedded(controller: str, *extra: str) -> dict:
+    return cli_json("run", "-e", str(S4), "-c", controller, "--no-log", *extra)["runs"][0]
+
+
+def test_lockstep_over_udp_multicast_equals_embedded() -> None:
+    ref = embedded("tdcivf")
+    got = cli_json("run", "-e", str(S4), "-c", "tdcivf", "--bus", UDP, "--mode", "lockstep", "--no-log",
+                   isolated=True)["runs"][0]
+    assert got["bus"] == UDP and ref["bus"] == "embedded"
+    assert got["ticks"] == ref["ticks"] == 6000
+    for key in ("max_abs_error_rad", "mean_abs_error_rad", "rms_error_rad"):
+        assert abs(got[key] - ref[key]) <= 1e-9, key
+    assert got["drive_pid"] != os.getpid() and got["timing"]["lost_replies"] == 0
+
+
+def test_realtime_over_udp_multicast_is_a_separate_process_at_1khz(tmp_path) -> None:  # type: ignore[no-untyped-def]
+    out = cli_json("run", "-e", str(S4), "-c", "tdcivf", "--bus", UDP, "--mode", "realtime", *SHORT, *RELAXED,
+                   "--out", str(tmp_path), isolated=True)["runs"][0]
+    t = out["timing"]
+    assert out["ticks"] == 1500 and out["mode"] == "realtime"
+    if not IN_VM:
+        assert abs(t["rate_hz"] - 1000.0) < 50.0, t  # sanity only; the 0.1 % target is a benchmark
+    for key in ("lateness_us", "rtt_us"):
+        assert t[key]["p50"] is not None and 0 < t[key]["p99"] < 1e6
+    assert t["rtt_us"]["p50"] > 0
+    assert 30.0 < out["bus_load_pct"] < 70.0  # ~4 frames of ~121 bits per ms on 1 Mbit/s
+    # the drive was its own process, and its pid is in the run's metadata
+    from mcap.reader import make_reader
+
+    with open(out["mcap"], "rb") as f:
+        meta = {m.name: m.metadata for m in make_reader(f).iter_metadata()}
+    assert int(meta["run"]["drive_pid"]) == out["drive_pid"] != int(meta["run"]["controller_pid"])
+
+
+def test_three_controllers_in_turn_one_drive_each() -> None:
+    runs = cli_json("run", "-e", str(S4), "-c", "pid,afc,tdcivf", "--bus", UDP, "--mode", "lockstep",
+                    "--no-log", *SHORT, isolated=True)["runs"]
+    assert [r["controller"] for r in runs] == ["pid", "afc", "tdcivf"]
+    assert len({r["drive_pid"] for r in runs}) == 3
+    for r in runs:
+        assert r["ticks"] == 1500 and r["timing"]["lost_replies"] == 0
+
+
+def test_external_drive_on_the_bus(tmp_path) -> None:  # type: ignore[no-untyped-def]
+    """A drive started separately (as a real one would be) and a controller that only talks to it."""
+    import subprocess
+    import sys
+
+    from conftest import ROOT
+
+    from tdc_hil.netns import isolated_command
+
+    script = (f"{sys.executable} -m firmware_sim --bus {UDP} --plant {S4} --mode lockstep & "
+              f"DRIVE=$!; {sys.executable} -m tdc_hil run -e {S4} -c pid --bus {UDP} --mode lockstep "
+              f"--drive external --no-log --json {' '.join(SHORT)}; S=$?; kill $DRIVE; wait $DRIVE; exit $S")
+    proc = subprocess.run(isolated_command(["sh", "-c", script]), capture_output=True, text=True, cwd=ROOT,
+                          timeout=120)
+    assert proc.returncode == 0, proc.stderr
+    import json
+
+    run = json.loads(proc.stdout)["runs"][0]
+    assert run["ticks"] == 1500 and run["drive_pid"] is None
+    assert "firmware_sim: node 1 stopped" in proc.stderr
+
+
+def test_no_drive_on_the_bus_is_a_clean_fault() -> None:
+    proc = cli("run", "-e", str(S4), "-c", "pid", "--bus", UDP, "--drive", "external", "--no-log",
+               "--set", "runtime.handshake_timeout=0.5", isolated=True)
+    assert proc.returncode == 1, proc.stderr
+    assert "no heartbeat from drive node 1" in proc.stderr and "Traceback" not in proc.stderr
