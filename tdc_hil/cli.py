@@ -97,6 +97,67 @@ def cmd_run(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_info(args: argparse.Namespace) -> int:
+    from .info import log_info, render_info
+
+    info = log_info(args.log)
+    print(json.dumps(info, indent=2) if args.json else render_info(info))
+    return 0
+
+
+def cmd_replay(args: argparse.Namespace) -> int:
+    from .replay import replay_offline, replay_to_bus
+
+    if args.offline:
+        if args.bus:
+            raise UserError("replay: --offline and --bus exclude each other")
+        result = replay_offline(args.log, args.controller, args.set)
+        if args.json:
+            print(json.dumps(result, indent=2))
+        else:
+            verdict = ("bit for bit the logged torques" if result["bit_identical"] else
+                       f"max |torque difference| {result['max_torque_diff']:.6g} Nm")
+            print(f"replayed {result['ticks']} ticks recorded with {result['recorded_controller']} through "
+                  f"{result['controller']}{' with ' + ' '.join(result['overrides']) if result['overrides'] else ''}: "
+                  f"{verdict}; rms torque {result['rms_torque_nm']:.4f} Nm "
+                  f"(recorded {result['recorded_rms_torque_nm']:.4f} Nm)")
+        return 0
+    if not args.bus:
+        raise UserError("replay: give --bus SPEC (or --offline)")
+    if args.controller or args.set:
+        raise UserError("replay: --controller and --set only apply with --offline")
+    with StopFlag() as stop:
+        result = replay_to_bus(args.log, args.bus, speed=args.speed, loop=args.loop, direction=args.direction,
+                               allow_hardware=args.allow_hardware, stop_requested=stop)
+    if args.json:
+        print(json.dumps(result, indent=2))
+    else:
+        late = result["lateness_us"]
+        print(f"replayed {result['frames_sent']} frames ({result['direction']}) in {result['loops']} pass(es) onto "
+              f"{result['bus']} at {result['speed']}x: lateness p50 {late['p50']} us, p99 {late['p99']} us, "
+              f"max {late['max']} us")
+    return 0
+
+
+def cmd_compare(args: argparse.Namespace) -> int:
+    from .compare import compare_runs, plot_compare, render_compare
+
+    result = compare_runs(args.logs)
+    if args.plot:
+        plot_compare(args.logs, args.plot)
+        result["plot"] = args.plot
+    print(json.dumps(result, indent=2) if args.json else render_compare(result))
+    return 0
+
+
+def cmd_export(args: argparse.Namespace) -> int:
+    from .canfile import export_frames
+
+    n = export_frames(args.log, args.format, args.output, args.direction)
+    print(f"wrote {n} frames to {args.output}", file=sys.stderr)
+    return 0
+
+
 def cmd_drive(args: argparse.Namespace) -> int:
     from firmware_sim.main import main as drive_main
 
@@ -145,6 +206,38 @@ def build_parser() -> ArgumentParser:
     r.add_argument("--no-log", action="store_true", help="do not write MCAP")
     r.add_argument("--json", action="store_true", help="print one JSON document on stdout")
     r.set_defaults(func=cmd_run)
+
+    i = sub.add_parser("info", help="what a run's MCAP log holds")
+    i.add_argument("log")
+    i.add_argument("--json", action="store_true")
+    i.set_defaults(func=cmd_info)
+
+    p = sub.add_parser("replay", help="replay a log onto a bus, or offline through a control law")
+    p.add_argument("log")
+    p.add_argument("--bus", help="bus to put the recorded frames on")
+    p.add_argument("--speed", type=float, default=1.0, help="time scale (2 = twice as fast)")
+    p.add_argument("--loop", action="store_true", help="repeat until interrupted")
+    p.add_argument("--direction", choices=("tx", "rx", "both"), default="both",
+                   help="tx: the controller's commands; rx: what the controller received")
+    p.add_argument("--allow-hardware", action="store_true", help="allow a non-virtual interface")
+    p.add_argument("--offline", action="store_true", help="feed the recorded measurements through a law")
+    p.add_argument("--controller", "-c", help="offline: another law than the recorded one")
+    p.add_argument("--set", action="append", metavar="KEY=VALUE", help="offline: override recorded settings")
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=cmd_replay)
+
+    c = sub.add_parser("compare", help="compare runs: error, torque and timing figures")
+    c.add_argument("logs", nargs="+")
+    c.add_argument("--json", action="store_true")
+    c.add_argument("--plot", metavar="FILE.png", help="overlay desired vs actual and the tracking errors")
+    c.set_defaults(func=cmd_compare)
+
+    x = sub.add_parser("export", help="export the frames of a log through python-can's writers")
+    x.add_argument("log")
+    x.add_argument("--format", "-f", required=True, choices=("asc", "blf", "log", "csv"))
+    x.add_argument("-o", "--output", required=True)
+    x.add_argument("--direction", choices=("tx", "rx", "both"), default="both")
+    x.set_defaults(func=cmd_export)
 
     d = sub.add_parser("drive", help="run the simulated drive (same as python -m firmware_sim)", add_help=False)
     d.add_argument("rest", nargs=argparse.REMAINDER)

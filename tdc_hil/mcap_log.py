@@ -5,7 +5,7 @@ writes them, once per tick, to a pipe; a writer process (``python -m tdc_hil.mca
 into MCAP. Nothing in the loop encodes, compresses or touches the disk, and the writer never holds
 the loop's GIL. When the controller dies (even SIGKILL) the writer sees end-of-file on the pipe and
 finishes the file properly; if the writer itself is killed, zstd chunks of ``CHUNK_SIZE`` bytes
-(about half a second of a 1 kHz run) bound what is lost, and ``tdc-hil info`` recovers the rest.
+(about 0.3 s of a 1 kHz run) and the 256 KiB pipe bound what is lost, and ``tdc-hil info`` recovers the rest.
 
 Topics (ROS 2 message definitions, CDR encoded, so Foxglove plots every field with no schema work):
 
@@ -33,7 +33,7 @@ TICK_TOPIC = "/tdc_hil/tick"
 FRAMES_TOPIC = "/can/frames"
 TICK_SCHEMA = "tdc_hil/msg/Tick"
 FRAME_SCHEMA = "can_msgs/msg/Frame"
-CHUNK_SIZE = 256 * 1024
+CHUNK_SIZE = 128 * 1024  # ~0.3 s of a 1 kHz run: what a writer crash can lose, at most
 CDR_LE = b"\x00\x01\x00\x00"
 
 FRAME_MSG = """std_msgs/Header header
@@ -101,7 +101,7 @@ class McapSink:
         try:  # room for a burst; Linux only
             import fcntl
 
-            fcntl.fcntl(self._fd, 1031, 1 << 20)  # F_SETPIPE_SZ
+            fcntl.fcntl(self._fd, 1031, 256 * 1024)  # F_SETPIPE_SZ: ~0.5 s of ticks at 1 kHz
         except (ImportError, OSError):
             pass
         header = json.dumps({"fields": self.fields, "metadata": metadata}).encode()

@@ -347,7 +347,8 @@ class ControllerNode:
                 else:
                     lateness = 0.0
                 t = k * period
-                torque = law.step(Measurement(t, position, tau_s, stale))
+                m = Measurement(t, position, tau_s, stale)
+                torque = law.step(m)
                 if not (isinstance(torque, float) and math.isfinite(torque)):
                     fault = f"controller computed a non-finite torque ({torque}) at t={t:.3f} s"
                     rows = rows[:k]
@@ -367,8 +368,8 @@ class ControllerNode:
                     tau_s = self._interaction()
                 d = law.desired
                 row = rows[k]
-                row[:15] = (k, t, d[0], d[1], d[2], law.position, law.velocity, law.acceleration,
-                            torque, law.interaction_torque, law.error, lateness, rtt, float(stale), self.seq)
+                row[:15] = (k, t, d[0], d[1], d[2], m.position, law.velocity, law.acceleration,
+                            torque, m.interaction_torque, law.error, lateness, rtt, float(m.stale), self.seq)
                 if self.terms:
                     row[15:] = law.terms()
                 sink.tick(row)
