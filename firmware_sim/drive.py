@@ -15,7 +15,8 @@ the only thing the two clocks change:
   the way it would on a real machine.
 
 Safety: a command that fails its check (CRC, control bits) is dropped and counted; a stale,
-duplicated or out-of-order seq is dropped and counted; no command for ``watchdog_periods`` periods
+duplicated or out-of-order seq is dropped and counted while ENABLED (a disabled or faulted drive
+accepts any seq, so a new controller can take over); no command for ``watchdog_periods`` periods
 (realtime) or ``max(watchdog_periods * period, lockstep_watchdog)`` (lockstep) -> FAULT(WATCHDOG),
 torque off; leaving the software position limits while enabled -> FAULT(POSITION_LIMIT). FAULT
 sends a DRIVE_FAULT frame and stays until a command with FAULT_RESET; the node keeps running.
@@ -162,7 +163,8 @@ class DriveNode:
         self.on_command(cmd)
 
     def _seq_is_new(self, seq: int) -> bool:
-        if self.last_seq is None:
+        """Only an enabled drive checks the order: a new master (after a fault or a disable) resyncs."""
+        if self.last_seq is None or self.state is not DriveState.ENABLED:
             return True
         delta = (seq - self.last_seq) & 0xFFFF
         if delta == 0 or delta >= 0x8000:
@@ -268,12 +270,13 @@ class DriveNode:
             self.next_heartbeat = now + self.cfg.drive.heartbeat_interval
 
     def heartbeat(self) -> None:
+        """Life signs of the drive and its sensor; a faulted drive repeats its fault frame first."""
+        if self.state is DriveState.FAULT:
+            self._send_fault()
         uptime = int((self.clock() - self.started) * 1000)
         self.send(*self.codec.heartbeat(self.node, int(self.state), NodeKind.DRIVE, self.heartbeat_counter, uptime))
         self.send(*self.codec.heartbeat(self.sensor_node, 1, NodeKind.FT_SENSOR, self.heartbeat_counter, uptime))
         self.heartbeat_counter = (self.heartbeat_counter + 1) & 0xFF
-        if self.state is DriveState.FAULT:
-            self._send_fault()
 
     def shutdown(self) -> None:
         """Torque off (the process is going away)."""

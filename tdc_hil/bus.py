@@ -118,7 +118,33 @@ def open_bus(spec: BusSpec, *, channel_override: str | None = None, receive_own:
     except (can.CanError, OSError, ValueError, ImportError, TypeError) as exc:
         detail = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
         raise BusError(f"bus {spec}: cannot open {spec.interface} channel {channel!r}: {detail}") from exc
+    if spec.interface == "udp_multicast":
+        _enlarge_receive_buffer(raw)
     return BusPort(raw, spec, drop_own_echo=spec.interface == "udp_multicast")
+
+
+UDP_RECEIVE_BUFFER = 4 << 20
+
+
+def _enlarge_receive_buffer(raw: can.BusABC) -> None:
+    """A 4 MiB socket receive buffer for udp_multicast (the kernel default drops frames under a flood).
+
+    python-can does not expose the socket; this reaches into its multicast helper when it is there
+    and leaves the default otherwise. SO_RCVBUFFORCE (root) passes net.core.rmem_max.
+    """
+    import socket
+
+    sock = getattr(getattr(raw, "_multicast", None), "_socket", None)
+    if not isinstance(sock, socket.socket):
+        return
+    for opt in (getattr(socket, "SO_RCVBUFFORCE", None), socket.SO_RCVBUF):
+        if opt is None:
+            continue
+        try:
+            sock.setsockopt(socket.SOL_SOCKET, opt, UDP_RECEIVE_BUFFER)
+            return
+        except OSError:
+            continue
 
 
 class BusPort:

@@ -161,7 +161,7 @@ def plot_compare(paths: list[str], out_png: str) -> Any:
             name = "desired" if len({lg.experiment for lg in logs}) == 1 else f"desired ({log.experiment})"
             ax_pos.plot(log.column("t"), log.column("theta_d"), color="black", linewidth=1.2, label=name,
                         zorder=1)
-        for i, (log, label) in enumerate(zip(logs, labels)):
+        for i, (log, label) in enumerate(zip(logs, labels, strict=True)):
             style = LINE_STYLES[i % len(LINE_STYLES)]
             color = f"C{i % 10}"
             t = log.column("t")

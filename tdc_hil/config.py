@@ -3,7 +3,7 @@
 An experiment file has the sections ``experiment``, ``plant``, ``drive``, ``trajectory``,
 ``controllers`` and optionally ``runtime`` and ``sweep``. The plant and drive sections are what the
 simulated drive process needs; the rest is the controller side. Files are read with
-``yaml.safe_load`` only. ``--set KEY=VALUE`` overrides are applied to the raw mapping before
+a ``yaml.SafeLoader`` (plus YAML 1.2 floats such as ``1e3``) only. ``--set KEY=VALUE`` overrides are applied to the raw mapping before
 validation, so an override is checked exactly like the file; ``controller.KEY`` is shorthand for
 ``controllers.<name>.KEY`` of every selected controller that has that key.
 """
@@ -15,6 +15,8 @@ import dataclasses
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal, Union
+
+import re
 
 import yaml
 
@@ -260,7 +262,7 @@ class RuntimeConfig:
     reply_timeout: float = field(
         default=0.0008, metadata=_m("realtime: wait this long for a reply before the tick goes on without it", "s", gt=0)
     )
-    lockstep_timeout: float = field(default=2.0, metadata=_m("lockstep: a reply later than this is lost", "s", gt=0))
+    lockstep_timeout: float = field(default=0.25, metadata=_m("lockstep: a reply later than this is lost", "s", gt=0))
     max_missed_replies: int | None = field(
         default=None, metadata=_m("consecutive missed replies before abort (null: 10 ms worth)", ge=1)
     )
@@ -329,6 +331,24 @@ class DrivePlantFile:
 
 
 # ------------------------------------------------------------------------------------- loading
+class _SafeLoader(yaml.SafeLoader):
+    """yaml's safe loader, with YAML 1.2 floats: ``1e3`` and ``1e-5`` are numbers, not strings."""
+
+
+_SafeLoader.add_implicit_resolver(
+    "tag:yaml.org,2002:float",
+    re.compile(r"""^(?:[-+]?(?:[0-9][0-9_]*)\.[0-9_]*(?:[eE][-+]?[0-9]+)?
+                |[-+]?(?:[0-9][0-9_]*)(?:[eE][-+]?[0-9]+)
+                |\.[0-9_]+(?:[eE][-+]?[0-9]+)?
+                |[-+]?\.(?:inf|Inf|INF)
+                |\.(?:nan|NaN|NAN))$""", re.X),
+    list("-+0123456789."))
+
+
+def safe_load(text: str) -> Any:
+    return yaml.load(text, Loader=_SafeLoader)  # noqa: S506 - a SafeLoader subclass
+
+
 def read_yaml(path: str | Path) -> Any:
     """Read a YAML file with the safe loader; a missing or malformed file is a ConfigError."""
     p = Path(path)
@@ -341,7 +361,7 @@ def read_yaml(path: str | Path) -> Any:
     except (OSError, UnicodeDecodeError) as exc:
         raise ConfigError(f"{p}: cannot read: {exc}") from exc
     try:
-        data = yaml.safe_load(text)
+        data = safe_load(text)
     except yaml.YAMLError as exc:
         mark = getattr(exc, "problem_mark", None)
         where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark is not None else ""
@@ -359,7 +379,7 @@ def parse_override(text: str) -> tuple[str, Any]:
     if not key or any(not part for part in key.split(".")):
         raise ConfigError(f"--set {text!r}: bad key path")
     try:
-        value = yaml.safe_load(raw) if raw.strip() else ""
+        value = safe_load(raw) if raw.strip() else ""
     except yaml.YAMLError as exc:
         raise ConfigError(f"--set {text!r}: value is not valid YAML") from exc
     return key, value

@@ -43,6 +43,7 @@ from .frames import (
     FtTorque,
     Function,
     Heartbeat,
+    Status,
     classify,
 )
 from .stats import error_metrics, percentiles_us
@@ -68,7 +69,7 @@ class FrameCounters:
         self.c[key] += n
 
     def as_dict(self) -> dict[str, int]:
-        keys = ("replies", "late_replies", "duplicate_replies", "future_replies", "bad_frames",
+        keys = ("replies", "late_replies", "duplicate_replies", "future_replies", "saturated_replies", "bad_frames",
                 "unknown_frames", "foreign_frames", "foreign_commands", "heartbeats", "fault_frames")
         return {k: int(self.c[k]) for k in keys}
 
@@ -242,6 +243,8 @@ class ControllerNode:
             self.drive_state = value.status & 0x03
             self._replied_seqs.add(seq)
             self.counters.add("replies")
+            if value.status & Status.SATURATED:
+                self.counters.add("saturated_replies")
         elif function is Function.FT_FORCE:
             self._got_force = value  # type: ignore[assignment]
         else:
