@@ -21,9 +21,13 @@ Environment seen by the tests: ``TDC_HIL_SOCKETCAN`` (``native`` or ``vm``), ``T
 (``vcan0``) and, inside the VM, ``TDC_HIL_IN_VM=1``: the VM proves function, never timing, so tests must
 not assert real-time figures there.
 
-Exit status: pytest's own status when the tests ran; 2 bad usage (e.g. no venv); 3 SocketCAN could
-not be obtained (no qemu, no kernel package, vcan creation failed); 4 the VM did not boot or never
-reached pytest; 5 timeout.
+Exit status: pytest's own status (0-5) when the tests ran; the runner's own failures use numbers
+pytest never does: 20 bad usage (e.g. no venv); 21 SocketCAN could not be obtained (no qemu, no
+kernel package, vcan creation failed); 22 the VM did not boot or never reached pytest; 23 timeout.
+
+Debugging knobs: ``--kernel PATH`` boots another kernel image; ``TDC_HIL_VM_KLOG`` replaces the
+kernel's log arguments (default ``loglevel=7``). The last guest console is kept in
+``<cache>/last-console.log``.
 
 Stdlib only, Python 3.10+.
 """
@@ -54,15 +58,17 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-EXIT_USAGE = 2
-EXIT_NO_SOCKETCAN = 3
-EXIT_VM_FAILED = 4
-EXIT_TIMEOUT = 5
+EXIT_USAGE = 20
+EXIT_NO_SOCKETCAN = 21
+EXIT_VM_FAILED = 22
+EXIT_TIMEOUT = 23
 
 CHANNEL = "vcan0"
 CAN_FD_MTU = 72
 RMEM_DEFAULT = 4194304
 CONSOLE_TAIL_LINES = 40
+# The full kernel log costs no measurable boot time here and makes the console tail useful on failures.
+KERNEL_LOG_ARGS = os.environ.get("TDC_HIL_VM_KLOG", "loglevel=7")
 GUEST_TMP = "/run/tdc-hil-tmp"  # a tmpfs inside the guest; /tmp itself stays the host's /tmp
 
 # Kernel modules: (name, required). Dependencies (netfs, fscache, 9pnet, virtio, ...) are added from each
@@ -83,7 +89,7 @@ TARGET_MODULES: list[tuple[str, bool]] = [
 ]
 
 BUSYBOX_APPLETS = (
-    "sh cat echo mount umount mkdir insmod ip stty chroot sync poweroff sleep uname ls dmesg tail head"
+    "sh cat echo env mount umount mkdir insmod ip stty chroot sync poweroff sleep uname nproc ls dmesg tail head"
 ).split()
 
 INIT_SCRIPT = r"""#!/bin/sh
@@ -129,12 +135,17 @@ mkdir -p "$H/dev/pts" "$H/dev/shm"
 mount -t devpts -o gid=5,mode=620,ptmxmode=666 devpts "$H/dev/pts" || die "mount devpts in the chroot"
 mount -t tmpfs -o mode=1777 shm "$H/dev/shm" || die "mount /dev/shm in the chroot"
 mount -t tmpfs -o mode=755 run "$H/run" || die "mount /run in the chroot"
-mkdir -p -m 1777 "$H__GUEST_TMP__"
+mkdir -p -m 1777 "$H__GUEST_TMP__" "$H__GUEST_TMP__/tmp"
+mkdir -p -m 700 "$H__GUEST_TMP__/home"
 exec 3>/dev/ttyS1 || die "cannot open /dev/ttyS1"
 stty -F /dev/ttyS1 raw -echo || die "cannot set /dev/ttyS1 raw"
+kver=$(uname -r)
+echo "$kver" > "$H$RUN/guest-uname"
 read -r up _ < /proc/uptime
 log "starting the guest command at uptime $up s"
-chroot "$H" /bin/sh "$RUN/guest.sh" </dev/null >&3 2>&3
+echo "[socketcan-runner] guest: kernel $kver (uname -r), $(nproc) vCPUs, vcan0 flags $(cat /sys/class/net/vcan0/flags)" \
+  "mtu $(cat /sys/class/net/vcan0/mtu), net.core.rmem_default=$(cat /proc/sys/net/core/rmem_default), uptime $up s" >&3
+env -i chroot "$H" /bin/sh "$RUN/guest.sh" </dev/null >&3 2>&3
 rc=$?
 echo "$rc" > "$H$RUN/rc"
 log "guest command exited with status $rc"
@@ -159,14 +170,18 @@ def say(msg: str) -> None:
     print(f"[socketcan-runner] {msg}", flush=True)
 
 
-def run(cmd: list[str], *, timeout: float | None = 600, check: bool = False, **kw) -> subprocess.CompletedProcess:
+def run(
+    cmd: list[str], *, timeout: float | None = 600, check: bool = False, **kw
+) -> subprocess.CompletedProcess:
     kw.setdefault("stdout", subprocess.PIPE)
     kw.setdefault("stderr", subprocess.STDOUT)
     kw.setdefault("text", True)
     kw.setdefault("stdin", subprocess.DEVNULL)
     proc = subprocess.run(cmd, timeout=timeout, **kw)
     if check and proc.returncode != 0:
-        raise Unavailable(f"{shlex.join(cmd)} failed with status {proc.returncode}:\n{(proc.stdout or '').strip()}")
+        raise Unavailable(
+            f"{shlex.join(cmd)} failed with status {proc.returncode}:\n{(proc.stdout or '').strip()}"
+        )
     return proc
 
 
@@ -201,7 +216,9 @@ def native_ensure_vcan() -> None:
         mtu = (sysdir / "mtu").read_text().strip()
         if not iface_up(CHANNEL):
             if not is_root():
-                raise Unavailable(f"{CHANNEL} exists but is down and we are not root: run `sudo ip link set up {CHANNEL}`")
+                raise Unavailable(
+                    f"{CHANNEL} exists but is down and we are not root: run `sudo ip link set up {CHANNEL}`"
+                )
             say(f"ran: ip link set up {CHANNEL}")
             run(["ip", "link", "set", "up", CHANNEL], check=True)
         say(f"using the existing {CHANNEL} (mtu {mtu}); nothing created")
@@ -209,10 +226,13 @@ def native_ensure_vcan() -> None:
     if not is_root():
         raise Unavailable(
             f"{CHANNEL} does not exist and we are not root; create it with: sudo modprobe vcan && "
-            f"sudo ip link add dev {CHANNEL} type vcan && sudo ip link set up {CHANNEL}")
+            f"sudo ip link add dev {CHANNEL} type vcan && sudo ip link set up {CHANNEL}"
+        )
     if shutil.which("modprobe"):
         p = run(["modprobe", "vcan"])
-        say(f"ran: modprobe vcan -> status {p.returncode}{': ' + p.stdout.strip() if p.stdout.strip() else ''}")
+        say(
+            f"ran: modprobe vcan -> status {p.returncode}{': ' + p.stdout.strip() if p.stdout.strip() else ''}"
+        )
     else:
         say("modprobe not found; skipped `modprobe vcan` (the kernel may autoload it)")
     if not shutil.which("ip"):
@@ -222,7 +242,9 @@ def native_ensure_vcan() -> None:
     if p.returncode != 0 and not sysdir.exists():  # a concurrent run may have just created it
         raise Unavailable(f"cannot create {CHANNEL}: {p.stdout.strip()}")
     p = run(["ip", "link", "set", CHANNEL, "mtu", str(CAN_FD_MTU)])
-    say(f"ran: ip link set {CHANNEL} mtu {CAN_FD_MTU} (CAN FD capable) -> status {p.returncode} {p.stdout.strip()}".rstrip())
+    say(
+        f"ran: ip link set {CHANNEL} mtu {CAN_FD_MTU} (CAN FD capable) -> status {p.returncode} {p.stdout.strip()}".rstrip()
+    )
     p = run(["ip", "link", "set", "up", CHANNEL])
     say(f"ran: ip link set up {CHANNEL} -> status {p.returncode} {p.stdout.strip()}".rstrip())
     if not iface_up(CHANNEL):
@@ -269,7 +291,9 @@ class Apt:
         if self.updated:
             return
         if not is_root():
-            raise Unavailable("the apt package lists lack a needed package and we are not root to run apt-get update")
+            raise Unavailable(
+                "the apt package lists lack a needed package and we are not root to run apt-get update"
+            )
         say("running apt-get update (the package lists lack a needed package)")
         run(["apt-get", "update", "-o", "DPkg::Lock::Timeout=300"], env=self.env, timeout=900, check=True)
         self.updated = True
@@ -287,11 +311,17 @@ class Apt:
 
     def install(self, pkg: str) -> None:
         if not is_root():
-            raise Unavailable(f"{pkg} is missing and we are not root: sudo apt-get install --no-install-recommends {pkg}")
+            raise Unavailable(
+                f"{pkg} is missing and we are not root: sudo apt-get install --no-install-recommends {pkg}"
+            )
         self.known(pkg)
         say(f"installing {pkg} (apt-get install --no-install-recommends)")
-        run(["apt-get", "install", "-y", "--no-install-recommends", "-o", "DPkg::Lock::Timeout=300", pkg],
-            env=self.env, timeout=1200, check=True)
+        run(
+            ["apt-get", "install", "-y", "--no-install-recommends", "-o", "DPkg::Lock::Timeout=300", pkg],
+            env=self.env,
+            timeout=1200,
+            check=True,
+        )
 
     def download_extract(self, pkg: str, workdir: Path) -> Path:
         """apt-get download PKG into workdir and dpkg -x it; returns the extraction root."""
@@ -313,16 +343,16 @@ class Apt:
 def elf_sections(data: bytes) -> dict[str, bytes]:
     if data[:4] != b"\x7fELF" or data[4] != 2:
         raise ValueError("not an ELF64 file")
-    e_shoff, = struct.unpack_from("<Q", data, 0x28)
+    (e_shoff,) = struct.unpack_from("<Q", data, 0x28)
     e_shentsize, e_shnum, e_shstrndx = struct.unpack_from("<HHH", data, 0x3A)
     shdrs = [struct.unpack_from("<IIQQQQIIQQ", data, e_shoff + i * e_shentsize) for i in range(e_shnum)]
     strtab = shdrs[e_shstrndx]
-    names = data[strtab[4]:strtab[4] + strtab[5]]
+    names = data[strtab[4] : strtab[4] + strtab[5]]
     out = {}
     for sh in shdrs:
-        name = names[sh[0]:names.index(b"\0", sh[0])].decode()
+        name = names[sh[0] : names.index(b"\0", sh[0])].decode()
         if sh[1] != 8:  # not SHT_NOBITS
-            out[name] = data[sh[4]:sh[4] + sh[5]]
+            out[name] = data[sh[4] : sh[4] + sh[5]]
     return out
 
 
@@ -339,16 +369,18 @@ def elf_has_pvh_note(data: bytes) -> bool:
     """True when the ELF has XEN_ELFNOTE_PHYS32_ENTRY, which qemu needs to boot a vmlinux with -kernel."""
     if data[:4] != b"\x7fELF" or data[4] != 2:
         return False
-    e_phoff, = struct.unpack_from("<Q", data, 0x20)
+    (e_phoff,) = struct.unpack_from("<Q", data, 0x20)
     e_phentsize, e_phnum = struct.unpack_from("<HH", data, 0x36)
     for i in range(e_phnum):
-        p_type, _, p_offset, _, _, p_filesz, _, _ = struct.unpack_from("<IIQQQQQQ", data, e_phoff + i * e_phentsize)
+        p_type, _, p_offset, _, _, p_filesz, _, _ = struct.unpack_from(
+            "<IIQQQQQQ", data, e_phoff + i * e_phentsize
+        )
         if p_type != 4:  # PT_NOTE
             continue
         off, end = p_offset, p_offset + p_filesz
         while off + 12 <= end:
             namesz, descsz, ntype = struct.unpack_from("<III", data, off)
-            name = data[off + 12:off + 12 + namesz].rstrip(b"\0")
+            name = data[off + 12 : off + 12 + namesz].rstrip(b"\0")
             if name == b"Xen" and ntype == 18:
                 return True
             off += 12 + ((namesz + 3) & ~3) + ((descsz + 3) & ~3)
@@ -382,6 +414,7 @@ def read_module(path: Path) -> bytes:
     if path.name.endswith(".ko.zst"):
         with contextlib.suppress(ImportError):
             from compression import zstd  # type: ignore[import-not-found]  # Python 3.14+
+
             return zstd.decompress(data)
         if shutil.which("zstd"):
             return subprocess.run(["zstd", "-dc", str(path)], capture_output=True, check=True).stdout
@@ -470,7 +503,12 @@ def build_kernel(cache: Path, apt: Apt) -> Kernel:
     apt.known("linux-image-amd64")
     p = run(["apt-cache", "show", "--no-all-versions", "linux-image-amd64"], env=apt.env)
     m = re.search(r"^Depends:\s*(.*)$", p.stdout, re.M)
-    deps = [alt.strip().split()[0] for dep in (m.group(1) if m else "").split(",") for alt in dep.split("|") if alt.strip()]
+    deps = [
+        alt.strip().split()[0]
+        for dep in (m.group(1) if m else "").split(",")
+        for alt in dep.split("|")
+        if alt.strip()
+    ]
     pkg = next((d for d in deps if d.startswith("linux-image-")), None)
     if pkg is None:
         raise Unavailable(f"cannot tell which kernel image package linux-image-amd64 depends on ({deps})")
@@ -478,7 +516,11 @@ def build_kernel(cache: Path, apt: Apt) -> Kernel:
     work = Path(tempfile.mkdtemp(prefix="kernel-", dir=cache / "tmp"))
     try:
         root = apt.download_extract(pkg, work)
-        kvers = [d.name for d in (root / "lib/modules").iterdir() if d.is_dir()] if (root / "lib/modules").is_dir() else []
+        kvers = (
+            [d.name for d in (root / "lib/modules").iterdir() if d.is_dir()]
+            if (root / "lib/modules").is_dir()
+            else []
+        )
         if len(kvers) != 1:
             raise Unavailable(f"{pkg}: expected one lib/modules/<version> folder, found {kvers}")
         kver = kvers[0]
@@ -507,7 +549,9 @@ def build_kernel(cache: Path, apt: Apt) -> Kernel:
         builtin = set()
         bfile = moddir / "modules.builtin"
         if bfile.is_file():
-            builtin = {Path(line).name.split(".ko")[0].replace("-", "_") for line in bfile.read_text().split()}
+            builtin = {
+                Path(line).name.split(".ko")[0].replace("-", "_") for line in bfile.read_text().split()
+            }
         order: list[tuple[str, bool]] = []
         seen: dict[str, bool] = {}
 
@@ -535,9 +579,21 @@ def build_kernel(cache: Path, apt: Apt) -> Kernel:
 
         for name, required in sorted(TARGET_MODULES, key=lambda t: not t[1]):
             visit(name, required)
-        (out / "modules" / "order").write_text("".join(f"{n} {'required' if r else 'optional'}\n" for n, r in order))
-        (out / "info.json").write_text(json.dumps(
-            {"kver": kver, "pkg": pkg, "version": version, "image": image, "pvh": pvh, "modules": [n for n, _ in order]}))
+        (out / "modules" / "order").write_text(
+            "".join(f"{n} {'required' if r else 'optional'}\n" for n, r in order)
+        )
+        (out / "info.json").write_text(
+            json.dumps(
+                {
+                    "kver": kver,
+                    "pkg": pkg,
+                    "version": version,
+                    "image": image,
+                    "pvh": pvh,
+                    "modules": [n for n, _ in order],
+                }
+            )
+        )
         final = cache / "kernels" / f"{pkg}_{version}"
         if final.exists():
             shutil.rmtree(final)
@@ -558,6 +614,9 @@ def ensure_kernel(cache: Path, apt: Apt) -> Kernel:
             return k
     k = build_kernel(cache, apt)
     atomic_write(cur, k.dir.name + "\n")
+    for old in (cache / "kernels").iterdir():  # an older kernel left by a previous runner version
+        if old != k.dir:
+            shutil.rmtree(old, ignore_errors=True)
     return k
 
 
@@ -608,6 +667,11 @@ def ensure_initramfs(cache: Path, kernel: Kernel, busybox: Path) -> Path:
         c.file(f"modules/{name}.ko", (moddir / f"{name}.ko").read_bytes())
     atomic_write(path, c.bytes())
     say(f"cached initramfs {path}")
+    # Drop initramfs images of other runner versions or kernels (qemu reads its initrd at start-up only).
+    for old in path.parent.glob("initramfs-*.cpio"):
+        if old != path:
+            with contextlib.suppress(OSError):
+                old.unlink()
     return path
 
 
@@ -664,7 +728,9 @@ def guest_env(venv: str) -> dict[str, str]:
         "COLUMNS": str(shutil.get_terminal_size().columns),
         "PY_COLORS": "1" if tty else "0",
     }
-    passthrough = re.compile(r"^(TDC_HIL_\w+|PYTEST_\w+|PYTHON\w+|HYPOTHESIS_\w+|CI|LC_\w+|TZ|PY_COLORS|NO_COLOR)$")
+    passthrough = re.compile(
+        r"^(TDC_HIL_\w+|PYTEST_\w+|PYTHON\w+|HYPOTHESIS_\w+|CI|LC_\w+|TZ|PY_COLORS|NO_COLOR)$"
+    )
     for k, v in os.environ.items():
         if passthrough.match(k) and k not in ("TDC_HIL_VM_CACHE", "PYTHONHOME"):
             env[k] = v
@@ -678,8 +744,7 @@ def guest_script(rundir: Path, cwd: str, python: str, venv: str, pytest_args: li
     tty = sys.stdout.isatty()
     if not tty:
         env["PYTHONUNBUFFERED"] = "1"  # pytest writes into a pipe: keep the stream live
-    pytest_cmd = ("env -i " + " ".join(q(f"{k}={v}") for k, v in env.items())
-                  + f" {q(python)} -m pytest " + " ".join(q(a) for a in pytest_args))
+    pytest_cmd = f"{q(python)} -m pytest " + " ".join(q(a) for a in pytest_args)
     if tty:
         # The host shows a terminal: let pytest see one too (ttyS1), with colours and live lines.
         run_lines = ["exec " + pytest_cmd]
@@ -690,26 +755,29 @@ def guest_script(rundir: Path, cwd: str, python: str, venv: str, pytest_args: li
             'read -r rc < "$RUN/pytest-rc" || rc=122',
             'exit "$rc"',
         ]
-    return "\n".join([
-        "#!/bin/sh",
-        "# generated by scripts/socketcan_runner.py; runs inside the guest's chroot of the host root",
-        f"RUN={q(str(rundir))}",
-        f"mkdir -p {q(env['HOME'])} {q(env['TMPDIR'])}",
-        f"cd {q(cwd)} || {{ echo '[socketcan-runner] guest: cannot cd to '{q(cwd)}; exit 120; }}",
-        f"[ -x {q(python)} ] || {{ echo '[socketcan-runner] guest: no '{q(python)}; exit 121; }}",
-        'uname -r > "$RUN/guest-uname"',
-        'echo "[socketcan-runner] guest: kernel $(uname -r) (uname -r), $(nproc) vCPUs,'
-        f' {CHANNEL} flags $(cat /sys/class/net/{CHANNEL}/flags) mtu $(cat /sys/class/net/{CHANNEL}/mtu),'
-        ' net.core.rmem_default=$(cat /proc/sys/net/core/rmem_default), uptime $(cut -d" " -f1 /proc/uptime) s"',
-        ': > "$RUN/pytest-started"',
-        *run_lines,
-        "",
-    ])
+    # The init script starts this with an empty environment (env -i) and has already printed the guest facts.
+    return "\n".join(
+        [
+            "#!/bin/sh",
+            "# generated by scripts/socketcan_runner.py; runs inside the guest's chroot of the host root",
+            *(f"export {k}={q(v)}" for k, v in env.items()),
+            f"RUN={q(str(rundir))}",
+            f"cd {q(cwd)} || {{ echo '[socketcan-runner] guest: cannot cd to '{q(cwd)}; exit 120; }}",
+            f"[ -x {q(python)} ] || {{ echo '[socketcan-runner] guest: no '{q(python)}; exit 121; }}",
+            ': > "$RUN/pytest-started"',
+            *run_lines,
+            "",
+        ]
+    )
 
 
 def make_rundir(cache: Path) -> Path:
     base = cache / "runs"
     base.mkdir(exist_ok=True)
+    for old in base.iterdir():  # left behind by runs that were killed
+        with contextlib.suppress(OSError):
+            if time.time() - old.stat().st_mtime > 24 * 3600:
+                shutil.rmtree(old, ignore_errors=True)
     if not SAFE_PATH.match(str(base)):
         base = Path("/tmp")
     return Path(tempfile.mkdtemp(prefix="tdc-hil-vm-run-", dir=base))
@@ -719,8 +787,12 @@ def qemu_path_arg(p: Path | str) -> str:
     return str(p).replace(",", ",,")
 
 
-def run_vm(python: str, venv: str, pytest_args: list[str], timeout: float, kernel_override: str | None) -> int:
-    cache = Path(os.environ.get("TDC_HIL_VM_CACHE") or "~/.cache/tdc-hil/socketcan-vm").expanduser().absolute()
+def run_vm(
+    python: str, venv: str, pytest_args: list[str], timeout: float, kernel_override: str | None
+) -> int:
+    cache = (
+        Path(os.environ.get("TDC_HIL_VM_CACHE") or "~/.cache/tdc-hil/socketcan-vm").expanduser().absolute()
+    )
     (cache / "tmp").mkdir(parents=True, exist_ok=True)
     (cache / "kernels").mkdir(exist_ok=True)
     apt = Apt()
@@ -734,25 +806,54 @@ def run_vm(python: str, venv: str, pytest_args: list[str], timeout: float, kerne
     qver = run([qemu, "--version"]).stdout.splitlines()[0].strip()
     image = Path(kernel_override).absolute() if kernel_override else kernel.image
     say(f"target: qemu VM (TCG software emulation) with a real {CHANNEL}; qemu: {qver}")
-    say(f"guest kernel: {kernel.pkg} {kernel.version} ({kernel.kver}), booting {image}"
-        f"{' (PVH ELF)' if kernel.pvh and not kernel_override else ''}; cache {cache} (ready in {prep:.1f} s)")
+    say(
+        f"guest kernel: {kernel.pkg} {kernel.version} ({kernel.kver}), booting {image}"
+        f"{' (PVH ELF)' if kernel.pvh and not kernel_override else ''}; cache {cache} (ready in {prep:.1f} s)"
+    )
 
     rundir = make_rundir(cache)
     try:
         cwd = os.getcwd()
         script = guest_script(rundir, cwd, python, venv, pytest_args)
         (rundir / "guest.sh").write_text(script)
-        append = (f"console=ttyS0 panic=1 quiet loglevel=4 sysctl.net.core.rmem_default={RMEM_DEFAULT} "
-                  f"tdchil_run={rundir}")
+        append = (
+            f"console=ttyS0 panic=1 {KERNEL_LOG_ARGS} sysctl.net.core.rmem_default={RMEM_DEFAULT} "
+            f"tdchil_run={rundir}"
+        )
         cmd = [
-            qemu, "-accel", "tcg,thread=multi", "-smp", "2", "-cpu", "max", "-m", "1024", "-M", "q35",
-            "-display", "none", "-nodefaults", "-no-reboot",
-            "-kernel", qemu_path_arg(image), "-initrd", qemu_path_arg(initrd), "-append", append,
-            "-serial", f"file:{qemu_path_arg(rundir / 'console.log')}",
-            "-chardev", "stdio,id=guestout,signal=off", "-serial", "chardev:guestout",
-            "-virtfs", "local,path=/,mount_tag=hostroot,security_model=none,multidevs=remap",
+            qemu,
+            "-accel",
+            "tcg,thread=multi",
+            "-smp",
+            "2",
+            "-cpu",
+            "max",
+            "-m",
+            "1024",
+            "-M",
+            "q35",
+            "-display",
+            "none",
+            "-nodefaults",
+            "-no-reboot",
+            "-kernel",
+            qemu_path_arg(image),
+            "-initrd",
+            qemu_path_arg(initrd),
+            "-append",
+            append,
+            "-serial",
+            f"file:{qemu_path_arg(rundir / 'console.log')}",
+            "-chardev",
+            "stdio,id=guestout,signal=off",
+            "-serial",
+            "chardev:guestout",
+            "-virtfs",
+            "local,path=/,mount_tag=hostroot,security_model=none,multidevs=remap",
         ]
-        say(f"running in the guest: {shlex.join([python, '-m', 'pytest', *pytest_args])} (cwd {cwd}, timeout {timeout:.0f} s)")
+        say(
+            f"running in the guest: {shlex.join([python, '-m', 'pytest', *pytest_args])} (cwd {cwd}, timeout {timeout:.0f} s)"
+        )
         return boot_and_stream(cmd, rundir, timeout, kernel)
     finally:
         with contextlib.suppress(OSError):
@@ -811,8 +912,10 @@ def boot_and_stream(cmd: list[str], rundir: Path, timeout: float, kernel: Kernel
             rc = None
         if rc is not None:
             uname = (rundir / "guest-uname").read_text().strip() if (rundir / "guest-uname").exists() else "?"
-            say(f"done: pytest exited with status {rc} inside the VM (guest kernel {uname}, "
-                f"boot+tests {elapsed:.1f} s)")
+            say(
+                f"done: pytest exited with status {rc} inside the VM (guest kernel {uname}, "
+                f"boot+tests {elapsed:.1f} s)"
+            )
             return rc
     print(flush=True)
     if started:
@@ -830,10 +933,15 @@ def boot_and_stream(cmd: list[str], rundir: Path, timeout: float, kernel: Kernel
 
 def byte_compile(python: str, repo: Path) -> None:
     """Byte-compile the repo's Python folders with the venv's python: cheap, and it saves a lot inside the VM."""
-    dirs = [str(d) for d in sorted(repo.iterdir())
-            if d.is_dir() and not d.name.startswith((".", "_")) and not (d / "pyvenv.cfg").exists()
-            and d.name not in ("logs", "build", "dist", "node_modules", "venv")
-            and any(d.glob("*.py"))]
+    dirs = [
+        str(d)
+        for d in sorted(repo.iterdir())
+        if d.is_dir()
+        and not d.name.startswith((".", "_"))
+        and not (d / "pyvenv.cfg").exists()
+        and d.name not in ("logs", "build", "dist", "node_modules", "venv")
+        and any(d.glob("*.py"))
+    ]
     if not dirs:
         return
     t0 = time.monotonic()
@@ -842,14 +950,17 @@ def byte_compile(python: str, repo: Path) -> None:
     except subprocess.TimeoutExpired:
         say("compileall timed out; continuing")
         return
-    say(f"byte-compiled {', '.join(Path(d).name for d in dirs)} in {time.monotonic() - t0:.1f} s"
-        f"{'' if p.returncode == 0 else ' (some files failed to compile; pytest will report them)'}")
+    say(
+        f"byte-compiled {', '.join(Path(d).name for d in dirs)} in {time.monotonic() - t0:.1f} s"
+        f"{'' if p.returncode == 0 else ' (some files failed to compile; pytest will report them)'}"
+    )
 
 
 def parse_args(argv: list[str]) -> argparse.Namespace:
     ap = argparse.ArgumentParser(
         description="Run pytest on a real SocketCAN vcan0: natively, or inside a throw-away qemu VM.",
-        usage="%(prog)s [--venv .venv] [--timeout SECONDS] [--force-vm] -- PYTEST_ARGS...")
+        usage="%(prog)s [--venv .venv] [--timeout SECONDS] [--force-vm] -- PYTEST_ARGS...",
+    )
     ap.add_argument("--venv", default=".venv", help="virtualenv whose python runs pytest (default .venv)")
     ap.add_argument("--timeout", type=float, default=900.0, help="seconds for the test run (default 900)")
     ap.add_argument("--force-vm", action="store_true", help="use the VM even if the host kernel has AF_CAN")

@@ -138,7 +138,7 @@ class Loader:
                 for kind in get_args(hints["kind"]):
                     kinds[kind] = a
             kind = value.get("kind")
-            if kind not in kinds:
+            if not isinstance(kind, str) or kind not in kinds:
                 allowed = ", ".join(repr(k) for k in kinds)
                 raise self.fail(_join(path, "kind"), f"must be one of {allowed}, got {kind!r}")
             return self._dataclass(kinds[kind], value, path)

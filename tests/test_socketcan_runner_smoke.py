@@ -25,7 +25,9 @@ def _require_socketcan() -> None:
     try:
         sock = socket.socket(socket.AF_CAN, socket.SOCK_RAW, socket.CAN_RAW)
     except OSError as e:
-        pytest.skip(f"kernel has no SocketCAN (socket(AF_CAN) failed: {e}); run via scripts/socketcan_runner.py")
+        pytest.skip(
+            f"kernel has no SocketCAN (socket(AF_CAN) failed: {e}); run via scripts/socketcan_runner.py"
+        )
     sock.close()
     if not os.path.exists(f"/sys/class/net/{CHANNEL}"):
         pytest.skip(f"no {CHANNEL} interface; run via scripts/socketcan_runner.py")
@@ -45,16 +47,23 @@ def test_python_can_frame_round_trip_on_vcan() -> None:
     can = pytest.importorskip("can")
     # Unusual ids and a marker payload, filtered, so other traffic on a shared vcan0 cannot confuse us.
     frames = [
-        can.Message(arbitration_id=0x5A3, data=bytes([0xDE, 0xAD, 0xBE, 0xEF, 1, 2, 3, 4]), is_extended_id=False),
+        can.Message(
+            arbitration_id=0x5A3, data=bytes([0xDE, 0xAD, 0xBE, 0xEF, 1, 2, 3, 4]), is_extended_id=False
+        ),
         can.Message(arbitration_id=0x1ABCDE5, data=b"tdc-hil", is_extended_id=True),
     ]
     filters = [
-        {"can_id": m.arbitration_id, "can_mask": 0x1FFFFFFF if m.is_extended_id else 0x7FF, "extended": m.is_extended_id}
+        {
+            "can_id": m.arbitration_id,
+            "can_mask": 0x1FFFFFFF if m.is_extended_id else 0x7FF,
+            "extended": m.is_extended_id,
+        }
         for m in frames
     ]
-    with can.Bus(interface="socketcan", channel=CHANNEL) as tx, can.Bus(
-        interface="socketcan", channel=CHANNEL, can_filters=filters
-    ) as rx:
+    with (
+        can.Bus(interface="socketcan", channel=CHANNEL) as tx,
+        can.Bus(interface="socketcan", channel=CHANNEL, can_filters=filters) as rx,
+    ):
         for sent in frames:
             tx.send(sent)
             deadline = time.monotonic() + RECV_TIMEOUT
