@@ -159,11 +159,11 @@ SAFE_PATH = re.compile(r"^[A-Za-z0-9/._+@~-]+$")
 
 
 class Unavailable(Exception):
-    """SocketCAN could not be obtained at all (exit 3)."""
+    """SocketCAN could not be obtained at all (exit 21)."""
 
 
 class VMFailed(Exception):
-    """The VM did not boot or never reached pytest (exit 4)."""
+    """The VM did not boot or never reached pytest (exit 22)."""
 
 
 def say(msg: str) -> None:

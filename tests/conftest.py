@@ -57,3 +57,25 @@ def tmp_logs(tmp_path: Path) -> Path:
     d = tmp_path / "logs"
     d.mkdir()
     return d
+
+
+def socketcan_skip_reason(channel: str = "vcan0") -> str | None:
+    """Why SocketCAN tests cannot run here (None when ``channel`` is a usable CAN interface)."""
+    import socket
+
+    if not hasattr(socket, "AF_CAN"):
+        return "this Python has no AF_CAN"
+    try:
+        s = socket.socket(socket.AF_CAN, socket.SOCK_RAW, socket.CAN_RAW)
+    except OSError as exc:
+        return f"kernel has no SocketCAN ({exc}); run `make test-socketcan` for a real vcan0"
+    try:
+        s.bind((channel,))
+    except OSError as exc:
+        return f"no {channel} ({exc}); `make test-socketcan` creates one (natively or in a VM)"
+    finally:
+        s.close()
+    return None
+
+
+CAN_CHANNEL = os.environ.get("TDC_HIL_CAN_CHANNEL", "vcan0")

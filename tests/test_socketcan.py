@@ -1,0 +1,138 @@
+"""The bench over real SocketCAN (AF_CAN raw sockets on vcan0).
+
+Skipped with the reason where the kernel has no CAN or there is no vcan0; ``make test-socketcan``
+runs them on a real vcan0 everywhere (natively, or in a qemu VM on kernels without CAN, where
+``TDC_HIL_IN_VM=1`` says Python runs 15-20x slower: these tests check function, never timing).
+"""
+
+from __future__ import annotations
+
+import json
+import socket
+import struct
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import pytest
+from conftest import CAN_CHANNEL, ROOT, S4, cli_json, socketcan_skip_reason
+
+from tdc_hil.bus import open_bus, parse_bus_spec
+from tdc_hil.frames import Codec, Control, DriveFault, DriveState, Encoder, FaultCode, Function
+
+_reason = socketcan_skip_reason(CAN_CHANNEL)
+pytestmark = [pytest.mark.socketcan, pytest.mark.skipif(_reason is not None, reason=_reason or "")]
+codec = Codec()
+SHORT = ["--set", "experiment.duration=1.0"]
+
+
+def test_every_frame_type_through_af_can_and_back() -> None:
+    spec = parse_bus_spec(CAN_CHANNEL)
+    assert spec.interface == "socketcan"
+    frames = [
+        codec.torque_command(1, 77, -12.5, Control.ENABLE),
+        codec.encoder(1, 77, 123456, int(DriveState.ENABLED)),
+        codec.ft_force(16, 77, 1.0, -2.5, 30.0),
+        codec.ft_torque(16, 77, 0.01, 0.0, -0.02),
+        codec.fault(1, int(FaultCode.WATCHDOG), int(DriveState.FAULT), 0x10, 76, 0),
+        codec.heartbeat(1, int(DriveState.ENABLED), 1, 5, 1000),
+    ]
+    raw = socket.socket(socket.AF_CAN, socket.SOCK_RAW, socket.CAN_RAW)  # a plain kernel socket as a witness
+    raw.bind((CAN_CHANNEL,))
+    raw.settimeout(5.0)
+    with open_bus(spec) as tx, open_bus(spec) as rx:
+        for fid, data in frames:
+            tx.send(fid, data)
+        got = [rx.recv(5.0) for _ in frames]
+        wire = [struct.unpack("=IB3x8s", raw.recv(16)) for _ in frames]
+    raw.close()
+    for (fid, data), frame, (can_id, dlc, payload) in zip(frames, got, wire):
+        assert frame is not None and frame[0] == fid and frame[1] == data
+        assert (can_id, dlc, payload) == (fid, 8, data)            # exactly these bytes on the wire
+        assert codec.decode(frame[0], frame[1]) == codec.decode(fid, data)
+
+
+def test_lockstep_over_vcan0_equals_the_embedded_run() -> None:
+    ref = cli_json("run", "-e", str(S4), "-c", "tdcivf", "--no-log", *SHORT)["runs"][0]
+    got = cli_json("run", "-e", str(S4), "-c", "tdcivf", "--bus", CAN_CHANNEL, "--mode", "lockstep", "--no-log",
+                   *SHORT, timeout=600)["runs"][0]
+    assert got["bus"] == CAN_CHANNEL and got["ticks"] == ref["ticks"] == 1000
+    for key in ("max_abs_error_rad", "mean_abs_error_rad", "rms_error_rad"):
+        assert abs(got[key] - ref[key]) <= 1e-9, key
+
+
+def test_the_watchdog_takes_torque_off_when_commands_stop(tmp_path: Path) -> None:
+    drive = subprocess.Popen([sys.executable, "-m", "firmware_sim", "--bus", CAN_CHANNEL, "--plant", str(S4),
+                              "--mode", "realtime"], cwd=ROOT, stderr=subprocess.PIPE, text=True)
+    try:
+        with open_bus(parse_bus_spec(CAN_CHANNEL)) as port:
+            deadline = time.monotonic() + 120
+            while time.monotonic() < deadline:  # the drive's first heartbeat (Python starts slowly in a VM)
+                frame = port.recv(1.0)
+                if frame and frame[0] == int(Function.HEARTBEAT) + 1:
+                    break
+            else:
+                pytest.fail("no heartbeat from the drive")
+            replies = []
+            for seq in range(1, 6):
+                port.send(*codec.torque_command(1, seq, 2.0, Control.ENABLE))
+                end = time.monotonic() + 10
+                while time.monotonic() < end:
+                    frame = port.recv(1.0)
+                    if frame and frame[0] == 0x181:
+                        replies.append(codec.decode(*frame[:2]))
+                        break
+            assert replies and all(isinstance(r, Encoder) and r.state is DriveState.ENABLED for r in replies)
+            stopped = time.monotonic()
+            fault = None
+            while time.monotonic() < stopped + 30 and fault is None:  # commands stop: the watchdog must act
+                frame = port.recv(1.0)
+                if frame and frame[0] == 0x081:
+                    fault = codec.decode(*frame[:2])
+            assert isinstance(fault, DriveFault) and fault.code == FaultCode.WATCHDOG
+            assert fault.state == DriveState.FAULT
+            waited = time.monotonic() - stopped
+            assert waited >= 0.09  # not before its timeout (100 periods = 100 ms)
+            port.send(*codec.torque_command(1, 6, 50.0, Control.ENABLE))  # no reset: stays off
+            while True:
+                frame = port.recv(10.0)
+                assert frame is not None
+                if frame[0] == 0x181:
+                    assert codec.decode(*frame[:2]).state is DriveState.FAULT  # type: ignore[union-attr]
+                    break
+    finally:
+        drive.terminate()
+        _, err = drive.communicate(timeout=60)
+    assert "'WATCHDOG': 1" in err
+
+
+def test_replay_of_a_log_onto_vcan0_is_received_frame_for_frame(tmp_path: Path) -> None:
+    run = cli_json("run", "-e", str(S4), "-c", "pid", "--out", str(tmp_path), "--set", "experiment.duration=0.3")
+    log = run["runs"][0]["mcap"]
+    from tdc_hil.logfile import read_log
+
+    expected = [(f["id"], bytes(f["data"])) for f in sorted(read_log(log).frames, key=lambda f: f["ts_ns"])]
+    received: list[tuple[int, bytes]] = []
+    ready = threading.Event()
+
+    def listen() -> None:
+        with open_bus(parse_bus_spec(CAN_CHANNEL)) as port:
+            ready.set()
+            while True:
+                frame = port.recv(20.0)
+                if frame is None:
+                    return
+                received.append((frame[0], frame[1]))
+                if len(received) >= len(expected):
+                    return
+
+    t = threading.Thread(target=listen)
+    t.start()
+    ready.wait(30)
+    out = cli_json("replay", log, "--bus", CAN_CHANNEL, timeout=600)
+    t.join(120)
+    assert out["frames_sent"] == len(expected)
+    assert received == expected
+    json.dumps(out)
