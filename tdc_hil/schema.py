@@ -48,6 +48,8 @@ def _describe(value: Any) -> str:
 def _join(path: str, key: str | int) -> str:
     if isinstance(key, int):
         return f"{path}[{key}]"
+    if not key.isprintable() or not key or any(c in key for c in ".[] "):
+        return f"{path}[{key!r}]"
     return f"{path}.{key}" if path else key
 
 
