@@ -37,13 +37,16 @@ from typing import Literal
 from tdc_hil.config import DrivePlantFile
 from tdc_hil.errors import CodecError
 from tdc_hil.frames import (
+    BRAKE,
+    ENABLE,
+    FAULT_RESET,
+    SATURATED,
+    WATCHDOG_FLAG,
     Codec,
-    Control,
     DriveState,
     FaultCode,
     Function,
     NodeKind,
-    Status,
     TorqueCommand,
     classify,
 )
@@ -137,7 +140,7 @@ class DriveNode:
         self.fault_code = code
         self.counters.faults[code.name] += 1
         if code is FaultCode.WATCHDOG:
-            self.flags |= Status.WATCHDOG
+            self.flags |= WATCHDOG_FLAG
         self._send_fault(detail)
 
     def _send_fault(self, detail: int = 0) -> None:
@@ -187,23 +190,23 @@ class DriveNode:
         self.last_seq = cmd.seq
         self.last_command_time = now
         # 2. state transitions requested by the control word
-        if cmd.control & Control.FAULT_RESET and self.state is DriveState.FAULT:
+        if cmd.control & FAULT_RESET and self.state is DriveState.FAULT:
             self._fire(Event.RESET)
             self.fault_code = FaultCode.NONE
-            self.flags &= ~Status.WATCHDOG
-        if cmd.control & Control.ENABLE:
+            self.flags &= ~WATCHDOG_FLAG
+        if cmd.control & ENABLE:
             self._fire(Event.ENABLE)
         else:
             self._fire(Event.DISABLE)
         # 3. the torque to apply, saturated
-        self.flags &= ~Status.SATURATED
+        self.flags &= ~SATURATED
         torque = 0.0
         if self.state is DriveState.ENABLED:
             limit = self.cfg.drive.torque_limit
             torque = cmd.torque
             if torque > limit or torque < -limit:
                 torque = math.copysign(limit, torque)
-                self.flags |= Status.SATURATED
+                self.flags |= SATURATED
                 self.counters.saturated += 1
         self.applied_torque = torque
         # 4. physics
@@ -219,7 +222,7 @@ class DriveNode:
 
     def _status(self) -> int:
         brake = self.state is not DriveState.ENABLED and self.cfg.drive.brake_when_disabled
-        return int(self.state) | self.flags | (Status.BRAKE if brake else 0)
+        return int(self.state) | self.flags | (BRAKE if brake else 0)
 
     def _reply(self, seq: int, now: float) -> None:
         counts = self.encoder.read(self.plant.position)

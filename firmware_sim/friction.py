@@ -5,6 +5,10 @@ them to the actuator side of eq. (26); taken literally that injects energy. Phys
 opposes motion, and that is what is modelled here: the friction torque has the sign of the
 velocity and is subtracted from the torques that drive the link.
 
+The integrator in :mod:`firmware_sim.plant` evaluates the model inline (it runs ten times per
+control period): kinetic friction ``sgn(v) (C_c + (F_s - C_c) exp(-(v/v_s)^2)) + C_v v`` (the
+Stribeck term only when ``v_s > 0``), and
+
 Stiction is Karnopp's model: inside a small velocity band the joint sticks (velocity exactly zero,
 friction equal and opposite to the net applied torque) as long as that net torque stays at or
 below the break-away level ``F_s``; outside it, kinetic friction applies. Together with the
@@ -25,17 +29,6 @@ class Friction:
     breakaway: float        # F_s >= C_c, Nm
     stribeck_velocity: float = 0.0   # v_s, rad/s (0: no Stribeck curve)
     sticking_band: float = 1e-6      # Karnopp band, rad/s
-
-    def kinetic(self, velocity: float) -> float:
-        """Friction torque while sliding (sign of the velocity)."""
-        level = self.coulomb
-        if self.stribeck_velocity > 0.0:
-            level += (self.breakaway - self.coulomb) * math.exp(-((velocity / self.stribeck_velocity) ** 2))
-        return math.copysign(level, velocity) + self.viscous * velocity
-
-    def sticks(self, velocity: float, net_torque: float) -> bool:
-        """Karnopp: at rest (inside the band) and the net torque does not break away."""
-        return abs(velocity) < self.sticking_band and abs(net_torque) <= self.breakaway
 
     def breakaway_friction(self, net_torque: float) -> float:
         """Friction at the instant of breaking away from rest (opposes the net torque)."""

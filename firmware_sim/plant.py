@@ -98,26 +98,42 @@ class FrictionArm:
         c = self.cfg
         f = self.friction
         inertia, mgl, spring, length, push = c.inertia, self.mgl, c.spring, c.length, c.push
+        # the friction model's terms, bound to locals: this loop runs 10 times per control period
+        band, breakaway, coulomb, viscous, stribeck = (f.sticking_band, f.breakaway, f.coulomb, f.viscous,
+                                                        f.stribeck_velocity)
+        wall = c.wall
+        wall_at = wall.position if wall is not None else math.inf
+        sin, copysign, exp = math.sin, math.copysign, math.exp
         th, thd, t = self.position, self.velocity, self.time
+        acc = fric = 0.0
+        stuck = self.stuck
         for _ in range(n):
-            env = self.wall_torque(th, thd)
+            env = self.wall_torque(th, thd) if th > wall_at else 0.0
             ext = push_force(push, t) * length if push is not None else 0.0
-            net = torque - mgl * math.sin(th) - spring * th + env + ext
-            if f.sticks(thd, net):
+            net = torque - mgl * sin(th) - spring * th + env + ext
+            if -band < thd < band and -breakaway <= net <= breakaway:
+                # Karnopp: stuck; static friction balances the net torque
                 thd = 0.0
                 fric = net
                 acc = 0.0
-                self.stuck = True
+                stuck = True
             else:
-                fric = f.kinetic(thd) if thd != 0.0 else f.breakaway_friction(net)
+                if thd != 0.0:
+                    level = coulomb
+                    if stribeck > 0.0:
+                        level += (breakaway - coulomb) * exp(-((thd / stribeck) ** 2))
+                    fric = copysign(level, thd) + viscous * thd
+                else:
+                    fric = f.breakaway_friction(net)
                 acc = (net - fric) / inertia
                 new = thd + h * acc
                 if thd != 0.0 and (new > 0.0) != (thd > 0.0):
                     new = 0.0  # the velocity reverses inside this substep: stop at zero
                 thd = new
-                self.stuck = False
+                stuck = False
             th += h * thd
             t += h
+        self.stuck = stuck
         self.position, self.velocity, self.time = th, thd, t
         self.acceleration, self.friction_torque = acc, fric
         self.env_torque = self.wall_torque(th, thd)

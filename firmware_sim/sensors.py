@@ -6,7 +6,7 @@ quantised force/torque reading. Noise is seeded, so a lockstep run is reproducib
 
 from __future__ import annotations
 
-import random
+import numpy as np
 
 from tdc_hil.config import FtSensorConfig
 from tdc_hil.frames import Codec
@@ -31,15 +31,19 @@ class FtSensorModel:
     the frame codec quantises it (0.02 N, 0.001 Nm).
     """
 
+    BLOCK = 1024  # readings of noise drawn at a time (one numpy call instead of six per reading)
+
     def __init__(self, cfg: FtSensorConfig, lever_arm: float, seed: int) -> None:
         self.cfg = cfg
         self.lever_arm = lever_arm
-        self.rng = random.Random(seed)
+        self.rng = np.random.default_rng(seed)
+        self._scale = np.array([cfg.force_noise] * 3 + [cfg.torque_noise] * 3)
+        self._offset = np.array(list(cfg.force_bias) + list(cfg.torque_bias))
+        self._noise: list[list[float]] = []
 
     def read(self, interaction_torque: float) -> tuple[tuple[float, float, float], tuple[float, float, float]]:
-        c, g = self.cfg, self.rng.gauss
-        fn, tn = c.force_noise, c.torque_noise
-        fb, tb = c.force_bias, c.torque_bias
-        force = (fb[0] + g(0.0, fn), interaction_torque / self.lever_arm + fb[1] + g(0.0, fn), fb[2] + g(0.0, fn))
-        moment = (tb[0] + g(0.0, tn), tb[1] + g(0.0, tn), tb[2] + g(0.0, tn))
-        return force, moment
+        if not self._noise:
+            block = self.rng.standard_normal((self.BLOCK, 6)) * self._scale + self._offset
+            self._noise = block.tolist()[::-1]
+        fx, fy, fz, mx, my, mz = self._noise.pop()
+        return (fx, interaction_torque / self.lever_arm + fy, fz), (mx, my, mz)

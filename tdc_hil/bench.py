@@ -28,7 +28,7 @@ from typing import Literal
 import yaml
 
 from . import rt
-from .bus import BusPort, BusSpec, embedded_channel, open_bus
+from .bus import BusPort, BusSpec, embedded_channel, open_bus, open_embedded
 from .config import DrivePlantFile, Experiment
 from .controllers import make_law
 from .errors import BenchFault, UserError
@@ -63,9 +63,8 @@ def embedded_drive(exp: Experiment, mode: Mode) -> Iterator[tuple[BusPort, Calla
     from firmware_sim.main import DriveLoop
 
     channel = embedded_channel()
-    spec = BusSpec("virtual", channel, "")
-    ctl = open_bus(spec)
-    drv = open_bus(spec)
+    ctl = open_embedded(channel)
+    drv = open_embedded(channel)
     node = DriveNode(drive_file_for(exp), drv.send, time.perf_counter, mode)
     loop = DriveLoop(drv, node)
     pump: Callable[[], None] | None = None

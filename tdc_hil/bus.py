@@ -94,6 +94,71 @@ def namespace_is_isolated() -> bool:
 
 
 _embedded_counter = itertools.count()
+_embedded_class: type[can.BusABC] | None = None
+
+
+def _embedded_bus_class() -> type[can.BusABC]:
+    """python-can's virtual bus, minus a deepcopy and a locking queue per frame.
+
+    The embedded bench sends about four frames per tick; python-can's ``VirtualBus.send`` deep-copies
+    every message for every receiver and hands it over through a ``queue.Queue``, which together cost
+    about 30 % of a lockstep tick (cProfile of a 6000-tick run). This subclass keeps the virtual bus
+    (its channel registry, receive path and semantics) but gives each receiver a fresh ``Message``
+    built from the sent one and uses ``queue.SimpleQueue``. Only BusPort sends on it, and BusPort never
+    touches a message after sending it, so the first receiver is handed the sent message itself.
+    """
+    global _embedded_class
+    if _embedded_class is not None:
+        return _embedded_class
+    import queue
+
+    from can.interfaces.virtual import VirtualBus, channels_lock
+
+    class EmbeddedVirtualBus(VirtualBus):  # type: ignore[misc]
+        def __init__(self, channel: str, **kwargs: Any) -> None:
+            super().__init__(channel=channel, **kwargs)
+            with channels_lock:
+                fast: queue.SimpleQueue[can.Message] = queue.SimpleQueue()
+                self.channel[self.channel.index(self.queue)] = fast
+                self.queue = fast  # type: ignore[assignment]
+
+        def send(self, msg: can.Message, timeout: float | None = None) -> None:
+            """Like VirtualBus.send; the sent message itself goes to the first receiver, copies to others."""
+            self._check_if_open()
+            ts = time.time()
+            first = True
+            for q in self.channel:
+                if q is self.queue and not self.receive_own_messages:
+                    continue
+                if first:
+                    out, first = msg, False
+                else:
+                    out = can.Message(arbitration_id=msg.arbitration_id, data=msg.data,
+                                      is_extended_id=msg.is_extended_id, is_remote_frame=msg.is_remote_frame,
+                                      is_error_frame=msg.is_error_frame, dlc=msg.dlc, check=False)
+                out.timestamp = ts
+                out.channel = self.channel_id
+                out.is_rx = q is not self.queue
+                q.put(out)
+
+        def recv(self, timeout: float | None = None) -> can.Message | None:
+            """The queue, without BusABC.recv's filter and logging layers (this bus has no filters)."""
+            self._check_if_open()
+            try:
+                if timeout == 0.0:
+                    return self.queue.get_nowait()  # type: ignore[no-any-return]
+                return self.queue.get(True, timeout)  # type: ignore[no-any-return]
+            except queue.Empty:
+                return None
+
+    _embedded_class = EmbeddedVirtualBus
+    return _embedded_class
+
+
+def open_embedded(channel: str) -> BusPort:
+    """One end of the embedded bench's in-process bus (see :func:`_embedded_bus_class`)."""
+    raw = _embedded_bus_class()(channel)
+    return BusPort(raw, BusSpec("virtual", channel, ""))
 
 
 def embedded_channel() -> str:

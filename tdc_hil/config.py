@@ -12,11 +12,10 @@ from __future__ import annotations
 
 import copy
 import dataclasses
+import re
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Literal, Union
-
-import re
+from typing import Any, Literal
 
 import yaml
 
@@ -161,7 +160,7 @@ class HoldTrajectory:
     position: float = field(default=0.0, metadata=_m("", "rad"))
 
 
-TrajectoryConfig = Union[Eq33Trajectory, QuinticTrajectory, HoldTrajectory]
+TrajectoryConfig = Eq33Trajectory | QuinticTrajectory | HoldTrajectory
 
 
 # --------------------------------------------------------------------------------- controllers

@@ -90,6 +90,14 @@ class Status(enum.IntFlag):
 
 
 STATE_MASK = 0x03
+# plain ints for the hot paths (IntFlag arithmetic costs microseconds per operation)
+ENABLE = int(Control.ENABLE)
+FAULT_RESET = int(Control.FAULT_RESET)
+CONTROL_MASK = ENABLE | FAULT_RESET
+SATURATED = int(Status.SATURATED)
+BRAKE = int(Status.BRAKE)
+WATCHDOG_FLAG = int(Status.WATCHDOG)
+_STATE_MAX = 2  # DriveState.FAULT
 
 
 class FaultCode(enum.IntEnum):
@@ -370,7 +378,7 @@ class Codec:
             counts, seq, status, crc = _S_ENCODER.unpack(data)
             if crc != _frame_crc(arbitration_id, data[:7]):
                 raise CodecError(f"ENCODER 0x{arbitration_id:03X}: bad crc")
-            if status & STATE_MASK > DriveState.FAULT:
+            if status & STATE_MASK > _STATE_MAX:
                 raise CodecError(f"ENCODER 0x{arbitration_id:03X}: bad state {status & STATE_MASK}")
             return Encoder(node, seq, counts, status)
         if function is Function.FT_FORCE:
@@ -383,7 +391,7 @@ class Codec:
             raw, seq, control, crc = _S_TORQUE.unpack(data)
             if crc != _frame_crc(arbitration_id, data[:7]):
                 raise CodecError(f"TORQUE_CMD 0x{arbitration_id:03X}: bad crc")
-            if control & ~(Control.ENABLE | Control.FAULT_RESET):
+            if control & ~CONTROL_MASK:
                 raise CodecError(f"TORQUE_CMD 0x{arbitration_id:03X}: unknown control bits 0x{control:02X}")
             return TorqueCommand(node, seq, raw * TORQUE_SCALE.lsb, control)
         if function is Function.FAULT:

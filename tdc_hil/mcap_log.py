@@ -27,8 +27,6 @@ import time
 from collections.abc import Sequence
 from typing import IO, Any
 
-import numpy as np
-
 TICK_TOPIC = "/tdc_hil/tick"
 FRAMES_TOPIC = "/can/frames"
 TICK_SCHEMA = "tdc_hil/msg/Tick"
@@ -89,6 +87,7 @@ class McapSink:
     def __init__(self, path: str, fields: Sequence[str], metadata: dict[str, str]) -> None:
         self.path = path
         self.fields = tuple(fields)
+        self._row = struct.Struct(f"<{len(self.fields)}d")
         self._buf = bytearray()
         self.failed: str | None = None
         self.ticks = 0
@@ -113,9 +112,9 @@ class McapSink:
         self._buf += _REC_FRAME.pack(b"F", int(ts * 1e9), fid & 0xFFFFFFFF, len(data), is_tx, data)
         self.frames += 1
 
-    def tick(self, row: np.ndarray) -> None:
+    def tick(self, row: Sequence[float]) -> None:
         self._buf += _REC_TICK_HEAD.pack(b"T", time.time_ns())
-        self._buf += row.tobytes()
+        self._buf += self._row.pack(*row)
         self.ticks += 1
         self._flush()
 

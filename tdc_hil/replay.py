@@ -82,25 +82,21 @@ def replay_to_bus(path: str, bus_text: str, *, speed: float = 1.0, loop: bool = 
         raise UserError(f"bus {spec} is a hardware interface: replaying recorded torque commands onto a real "
                         "machine must be deliberate; add --allow-hardware")
     log: RunLog = read_log(path, frames=True)
-    frames = [f for f in log.frames if direction == "both" or f["direction"] == direction]
+    # our port sends classic 11-bit data frames only
+    frames = sorted((f for f in log.frames if (direction == "both" or f["direction"] == direction)
+                     and not (f["is_extended"] or f["is_rtr"] or f["is_error"])), key=lambda f: f["ts_ns"])
     if not frames:
-        raise UserError(f"{path}: no {direction if direction != 'both' else ''} frames to replay".replace("  ", " "))
-    frames.sort(key=lambda f: f["ts_ns"])
+        raise UserError(f"{path}: no {'' if direction == 'both' else direction + ' '}frames to replay")
     t0 = frames[0]["ts_ns"]
     offsets = [(f["ts_ns"] - t0) / 1e9 / speed for f in frames]
-    items = []
-    for f in frames:
-        fid = f["id"]
-        if f["is_extended"] or f["is_rtr"] or f["is_error"]:
-            continue  # our port sends classic 11-bit data frames only
-        items.append((fid, bytes(f["data"])))
+    items = [(f["id"], bytes(f["data"])) for f in frames]
     port = open_bus(spec)
     lateness: list[float] = []
     sent = loops = 0
     try:
         while True:
             start = time.perf_counter() + 0.005
-            for (fid, data), off in zip(items, offsets):
+            for (fid, data), off in zip(items, offsets, strict=True):
                 deadline = start + off
                 now = time.perf_counter()
                 if deadline - now > 0.0005:

@@ -33,6 +33,8 @@ from .config import Experiment
 from .controllers import ControlLaw, Measurement
 from .errors import BenchFault, CodecError
 from .frames import (
+    ENABLE,
+    SATURATED,
     Codec,
     Control,
     DriveFault,
@@ -43,7 +45,6 @@ from .frames import (
     FtTorque,
     Function,
     Heartbeat,
-    Status,
     classify,
 )
 from .stats import error_metrics, percentiles_us
@@ -75,21 +76,22 @@ class FrameCounters:
 
 
 class BusLoadMeter:
-    """A frame listener: counts frames per id and the exact bit length of a sample of them."""
+    """A frame listener: counts frames per id and the exact bit length of the first few of each id.
 
-    SAMPLE_EVERY = 16
+    Stuffing depends on the payload, so the first ``SAMPLES_PER_ID`` frames of each id are measured
+    exactly and their mean stands for the rest (the cyclic frames' payloads vary little).
+    """
+
+    SAMPLES_PER_ID = 64
 
     def __init__(self) -> None:
-        self.count: Counter[int] = Counter()
+        self.count: dict[int, int] = {}
         self.samples: dict[int, list[int]] = {}
-        self._n = 0
 
     def __call__(self, ts: float, fid: int, data: bytes, is_tx: bool) -> None:
-        self.count[fid] += 1
-        self._n += 1
-        if self._n % self.SAMPLE_EVERY == 1 or fid not in self.samples:
-            if fid < 0x800:
-                self.samples.setdefault(fid, []).append(frame_bits(fid, data))
+        n = self.count[fid] = self.count.get(fid, 0) + 1
+        if n <= self.SAMPLES_PER_ID and fid < 0x800:
+            self.samples.setdefault(fid, []).append(frame_bits(fid, data))
 
     def load_percent(self, duration: float, bitrate: float = 1e6) -> float:
         if duration <= 0:
@@ -102,7 +104,7 @@ class BusLoadMeter:
         return 100.0 * bits / (bitrate * duration)
 
     def per_tick_bits(self, ticks: int) -> float:
-        return sum(self.count[f] * (sum(s) / len(s)) for f, s in self.samples.items()) / max(ticks, 1)
+        return sum(self.count.get(f, 0) * (sum(s) / len(s)) for f, s in self.samples.items()) / max(ticks, 1)
 
 
 @dataclass
@@ -137,11 +139,12 @@ class RunResult:
 class TickSink:
     """Where finished ticks go (the MCAP logger implements it; NullSink drops them)."""
 
-    def tick(self, row: np.ndarray) -> None: ...
+    def tick(self, row: tuple[float, ...]) -> None:
+        """One finished tick: the values of ``ControllerNode.fields``, in order."""
 
 
 class NullSink(TickSink):
-    def tick(self, row: np.ndarray) -> None:
+    def tick(self, row: tuple[float, ...]) -> None:
         pass
 
 
@@ -179,6 +182,9 @@ class ControllerNode:
         self._got_force: FtForce | None = None
         self._got_moment: FtTorque | None = None
         self._replied_seqs: set[int] = set()
+        self._encoder_id = int(Function.ENCODER) + self.node
+        self._force_id = int(Function.FT_FORCE) + self.sensor_node
+        self._reply_ids = {self._encoder_id, self._force_id, int(Function.FT_TORQUE) + self.sensor_node}
         self.terms = law.term_names
         self.fields = COMMON_FIELDS + tuple(self.terms)
 
@@ -194,6 +200,25 @@ class ControllerNode:
 
     def _sort(self, fid: int, data: bytes) -> None:
         """File one received frame: a reply, a heartbeat, a fault, or something to count."""
+        if fid in self._reply_ids and len(data) == 8:
+            # fast path for the three replies of every tick
+            try:
+                value = self.codec.decode(fid, data)
+            except CodecError:
+                self.counters.add("bad_frames")
+                return
+            if value.seq == self._want_seq:  # type: ignore[union-attr]
+                if fid == self._encoder_id:
+                    if self._got_encoder is None:
+                        self._take_encoder(value)  # type: ignore[arg-type]
+                        return
+                elif fid == self._force_id:
+                    if self._got_force is None:
+                        self._got_force = value  # type: ignore[assignment]
+                        return
+                elif self._got_moment is None:
+                    self._got_moment = value  # type: ignore[assignment]
+                    return
         entry = classify(fid)
         if entry is None:
             self.counters.add("unknown_frames")
@@ -239,16 +264,19 @@ class ControllerNode:
             if self._got_encoder is not None:
                 self.counters.add("duplicate_replies")
                 return
-            self._got_encoder = value
-            self.drive_state = value.status & 0x03
-            self._replied_seqs.add(seq)
-            self.counters.add("replies")
-            if value.status & Status.SATURATED:
-                self.counters.add("saturated_replies")
+            self._take_encoder(value)
         elif function is Function.FT_FORCE:
             self._got_force = value  # type: ignore[assignment]
         else:
             self._got_moment = value  # type: ignore[assignment]
+
+    def _take_encoder(self, value: Encoder) -> None:
+        self._got_encoder = value
+        self.drive_state = value.status & 0x03
+        self._replied_seqs.add(value.seq)
+        self.counters.add("replies")
+        if value.status & SATURATED:
+            self.counters.add("saturated_replies")
 
     def _reply_complete(self) -> bool:
         return self._got_encoder is not None and self._got_force is not None and self._got_moment is not None
@@ -323,7 +351,8 @@ class ControllerNode:
         """Handshake, the ticks, disable. Returns (tick table, fault cause or None)."""
         exp, law = self.exp, self.law
         n = exp.ticks
-        rows = np.zeros((n, len(self.fields)), dtype=np.float64)
+        rows: list[tuple[float, ...]] = []
+        append = rows.append
         realtime = self.mode == "realtime"
         period = self.period
         reply_timeout = exp.runtime.reply_timeout if realtime else exp.runtime.lockstep_timeout
@@ -354,9 +383,8 @@ class ControllerNode:
                 torque = law.step(m)
                 if not (isinstance(torque, float) and math.isfinite(torque)):
                     fault = f"controller computed a non-finite torque ({torque}) at t={t:.3f} s"
-                    rows = rows[:k]
                     break
-                sent = self._send_command(torque, Control.ENABLE)
+                sent = self._send_command(torque, ENABLE)
                 got = self._await_reply(sent + reply_timeout)
                 if self._got_encoder is not None:
                     rtt = (got if got is not None else time.perf_counter()) - sent
@@ -370,29 +398,25 @@ class ControllerNode:
                 if self._got_force is not None:
                     tau_s = self._interaction()
                 d = law.desired
-                row = rows[k]
-                row[:15] = (k, t, d[0], d[1], d[2], m.position, law.velocity, law.acceleration,
-                            torque, m.interaction_torque, law.error, lateness, rtt, float(m.stale), self.seq)
-                if self.terms:
-                    row[15:] = law.terms()
+                row = (k, t, d[0], d[1], d[2], m.position, law.velocity, law.acceleration, torque,
+                       m.interaction_torque, law.error, lateness, rtt, float(m.stale), self.seq, *law.terms())
+                append(row)
                 sink.tick(row)
                 if self.drive_fault is not None or (self._got_encoder is not None
                                                     and self._got_encoder.status & 0x03 != DriveState.ENABLED):
                     fault = self._drive_fault_text()
-                    rows = rows[: k + 1]
                     break
                 if missed_in_row >= max_missed:
                     fault = (f"drive node {self.node} lost: {missed_in_row} replies missed in a row "
                              f"({missed_in_row * period * 1e3:.0f} ms) at t={t:.3f} s")
-                    rows = rows[: k + 1]
                     break
                 if self.stop_requested():
-                    rows = rows[: k + 1]
                     fault = "interrupted"
                     break
         self.loop_ended = time.perf_counter()
         self.disable()
-        return rows, fault
+        table = np.array(rows, dtype=np.float64) if rows else np.zeros((0, len(self.fields)))
+        return table, fault
 
     def _interaction(self) -> float:
         """tau_s about the joint from the F/T tangential force (zero in motion tasks is the law's job)."""

@@ -154,7 +154,7 @@ class Loader:
             return tuple(self._value(args[0], v, _join(path, i), meta) for i, v in enumerate(value))
         if len(value) != len(args):
             raise self.fail(path, f"must have {len(args)} items, got {len(value)}")
-        return tuple(self._value(a, v, _join(path, i), meta) for i, (a, v) in enumerate(zip(args, value)))
+        return tuple(self._value(a, v, _join(path, i), meta) for i, (a, v) in enumerate(zip(args, value, strict=True)))
 
     def _bounds(self, value: float, path: str, meta: Any) -> None:
         if not meta:

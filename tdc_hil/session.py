@@ -10,7 +10,6 @@ import time
 from collections.abc import Callable
 from datetime import datetime, timezone
 from pathlib import Path
-from typing import Any
 
 from . import __version__
 from .bench import DriveMode, run_one
@@ -84,8 +83,8 @@ def run_experiment(exp: Experiment, controllers: tuple[str, ...], spec: BusSpec,
         sinks: list[McapSink] = []
         started = time.time()
 
-        def make_sink(node: ControllerNode, drive_pid: int | None, name: str = name,
-                      started: float = started) -> McapSink | None:
+        def make_sink(node: ControllerNode, drive_pid: int | None, name: str = name, started: float = started,
+                      sinks: list[McapSink] = sinks) -> McapSink | None:
             if not log:
                 return None
             path = str(out / log_name(exp, name, started))

@@ -214,7 +214,7 @@ def test_export_extended_remote_and_unordered_frames(tmp_path: Path) -> None:
     ]
     for ts, fid, data, is_tx in sent:
         sink(ts, fid, data, is_tx)
-    sink.tick(np.zeros(len(fields)))
+    sink.tick((0.0,) * len(fields))
     assert sink.close() is None
     order = sorted(range(len(sent)), key=lambda i: sent[i][0])
     for fmt in EXPORT_FORMATS:

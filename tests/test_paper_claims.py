@@ -68,8 +68,8 @@ def _ivf(cc: int) -> tuple[np.ndarray, np.ndarray]:
     rows = []
 
     class Sink:
-        def tick(self, row: np.ndarray) -> None:
-            rows.append(row.copy())
+        def tick(self, row: tuple[float, ...]) -> None:
+            rows.append(row)
 
     result, node = run_one(exp, "tdcivf", EMBEDDED, "lockstep", sink_factory=lambda n, pid: Sink())
     assert result.fault is None
@@ -104,10 +104,13 @@ def test_the_same_experiment_twice_is_bit_identical() -> None:
         rows = []
 
         class Sink:
-            def tick(self, row: np.ndarray) -> None:
-                rows.append(row.copy())
+            def __init__(self, into: list[tuple[float, ...]]) -> None:
+                self.into = into
 
-        result, node = run_one(exp, "tdcivf", EMBEDDED, "lockstep", sink_factory=lambda n, pid, s=Sink: s())
+            def tick(self, row: tuple[float, ...]) -> None:
+                self.into.append(row)
+
+        result, node = run_one(exp, "tdcivf", EMBEDDED, "lockstep", sink_factory=lambda n, pid, r=rows: Sink(r))
         table = np.array(rows)
         keep = [i for i, f in enumerate(node.fields) if f not in ("rtt", "lateness")]  # wall-clock figures
         tables.append(table[:, keep])

@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-from typing import Any
-
 from ..config import AfcConfig
 from ..trajectories import Trajectory
 from .pid import Pid
