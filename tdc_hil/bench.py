@@ -163,9 +163,22 @@ def _run(exp: Experiment, law, port: BusPort, mode: Mode, pump, handle: DriveHan
         node.sink = sink
     if mode == "realtime":
         notes.extend(rt.setup_realtime(exp.runtime.realtime_priority, exp.runtime.cpu))
+    other = handle.pid if handle.pid not in (None, os.getpid()) else None
+    logger = getattr(sink, "proc", None)
+    before = [rt.process_cpu_seconds(p) if p else None for p in (other, logger.pid if logger else None)]
+    cpu0 = time.process_time()
     rows, fault = node.run()
+    cpu = time.process_time() - cpu0
+    after = [rt.process_cpu_seconds(p) if p else None for p in (other, logger.pid if logger else None)]
     notes.extend(node.notes)
     result = node.summarise(rows, fault, handle.pid, bus)
+    ticks = max(result.ticks, 1)
+    per_tick = [None if a is None or b is None else round((a - b) / ticks * 1e6, 2) for a, b in zip(after, before)]
+    result.timing["cpu_us_per_tick"] = {
+        "controller": round(cpu / ticks * 1e6, 2),
+        "drive": per_tick[0] if other else None,  # embedded: inside the controller's figure
+        "logger": per_tick[1],
+    }
     return result, node
 
 

@@ -189,6 +189,37 @@ def cmd_netns(args: argparse.Namespace) -> int:
     return run_isolated(argv)
 
 
+def cmd_sweep(args: argparse.Namespace) -> int:
+    from .sweep import plan_sweep, render_sweep, run_sweep
+
+    plan = plan_sweep(args.experiment, args.set, args.out, args.mode, args.bus)
+    with StopFlag() as stop:
+        doc = run_sweep(plan, jobs=args.jobs, executor=args.executor, scheduler=args.scheduler, force=args.force,
+                        stop_requested=stop)
+    for note in doc["notes"]:
+        print(f"tdc-hil: note: {note}", file=sys.stderr)
+    print(json.dumps(doc, indent=2) if args.json else render_sweep(doc))
+    if stop.signame is not None:
+        raise Interrupted(stop.signame)
+    if doc["failed"]:
+        raise BenchFault("sweep", f"{len(doc['failed'])} of {len(doc['cases'])} cases failed: "
+                         + ", ".join(doc["failed"]))
+    return 0
+
+
+def cmd_report(args: argparse.Namespace) -> int:
+    from .report import report_command
+
+    result = report_command(args.log_dir, args.out)
+    for note in result["notes"]:
+        print(f"tdc-hil: note: {note}", file=sys.stderr)
+    if args.json:
+        print(json.dumps(result, indent=2))
+    else:
+        print(f"wrote {result['report']} and {len(result['figures'])} figure(s) from {len(result['logs'])} log(s)")
+    return 0
+
+
 def build_parser() -> ArgumentParser:
     ap = ArgumentParser(prog="tdc-hil", description=__doc__.splitlines()[0] if __doc__ else None)
     ap.add_argument("--version", action="version", version=f"tdc-hil {__version__}")
@@ -253,6 +284,25 @@ def build_parser() -> ArgumentParser:
     n = sub.add_parser("netns", help="run a command in a private network namespace (loopback + multicast route)")
     n.add_argument("argv", nargs=argparse.REMAINDER)
     n.set_defaults(func=cmd_netns)
+    w = sub.add_parser("sweep", help="run every case of an experiment's sweep: section, then its report")
+    w.add_argument("experiment", metavar="EXP.yaml", help="experiment file with a sweep: section")
+    w.add_argument("--jobs", "-j", type=int, default=1, help="cases run at once (local executor; default 1)")
+    w.add_argument("--out", help="directory for OUT/<experiment>/<case>.mcap and the report (default: logs/sweeps)")
+    w.add_argument("--mode", choices=("lockstep", "realtime"), default="lockstep", help="default: lockstep")
+    w.add_argument("--bus", help="vcan0 | INTERFACE:CHANNEL (default: the embedded in-process bench)")
+    w.add_argument("--set", action="append", metavar="KEY=VALUE", help="override a config key of every case")
+    w.add_argument("--executor", choices=("local", "dask"), default="local",
+                   help="local processes, or a Dask distributed cluster (pip install 'tdc-hil[dask]')")
+    w.add_argument("--scheduler", metavar="ADDRESS", help="--executor dask: the scheduler, e.g. tcp://host:8786")
+    w.add_argument("--force", action="store_true", help="re-run every case, even those whose log is up to date")
+    w.add_argument("--json", action="store_true", help="print one JSON document on stdout")
+    w.set_defaults(func=cmd_sweep)
+
+    rp = sub.add_parser("report", help="the sweep report (report.md, PNG figures) from existing MCAP logs")
+    rp.add_argument("log_dir", metavar="LOG_DIR", help="directory with the logs (searched recursively)")
+    rp.add_argument("--out", help="directory for report.md and the figures (default: LOG_DIR/report)")
+    rp.add_argument("--json", action="store_true", help="print the cases' figures as JSON")
+    rp.set_defaults(func=cmd_report)
     return ap
 
 

@@ -236,6 +236,9 @@ def write_from_stream(path: str, stream: IO[bytes]) -> int:
         else:
             print(f"tdc_hil.mcap_log: bad record {kind!r}; finishing the file", file=sys.stderr)
             break
+    cpu = time.process_time()
+    writer.add_metadata("writer", {"ticks": str(seq_t), "frames": str(seq_f), "cpu_s": f"{cpu:.4f}",
+                                   "chunk_size": str(CHUNK_SIZE), "compression": "zstd"})
     writer.finish()
     out.close()
     return 0

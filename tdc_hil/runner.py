@@ -190,12 +190,13 @@ class ControllerNode:
 
     # -- receiving -----------------------------------------------------------------------------
     def _recv(self, timeout: float) -> tuple[int, bytes, float] | None:
+        """The next frame; with an embedded drive, let it run first when nothing is waiting."""
         if self.pump is not None:
             frame = self.port.recv(0.0)
-            if frame is not None:
-                return frame
-            self.pump()
-            return self.port.recv(0.0)
+            if frame is None:
+                self.pump()
+                frame = self.port.recv(0.0)
+            return frame
         return self.port.recv(timeout)
 
     def _sort(self, fid: int, data: bytes) -> None:
@@ -279,7 +280,9 @@ class ControllerNode:
             self.counters.add("saturated_replies")
 
     def _reply_complete(self) -> bool:
-        return self._got_encoder is not None and self._got_force is not None and self._got_moment is not None
+        """The reply a tick needs: the encoder and the F/T force (the moments frame is logged, not awaited:
+        the single-joint laws do not use it)."""
+        return self._got_encoder is not None and self._got_force is not None
 
     def _await_reply(self, until: float) -> float | None:
         """Receive until the reply to the command in flight is complete or ``until`` (perf_counter)."""

@@ -1,0 +1,293 @@
+"""``python -m benchmarks [--quick] [--json FILE]``: the bench's timing, side by side with its floors.
+
+On each transport available (embedded; udp_multicast in a private network namespace; SocketCAN
+where a vcan0 exists) it measures the floors (a bare 1 kHz deadline loop; a bare python-can echo
+with the bench's frame count), the product (1 kHz realtime runs of each law with logging on and
+off), lockstep throughput, CPU per tick of each process, and in-process costs (step() per law,
+codec per frame, the logger's share of a tick, MCAP bytes per minute), then the ratios of product
+over floor and the issue's targets, met or not. Raw percentiles are all kept in the JSON so the next
+run can be compared with this one. Figures, not tests: nothing here fails on a slow machine.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import socket
+import subprocess
+import sys
+import tempfile
+import time
+from datetime import datetime, timezone
+from pathlib import Path
+from typing import Any
+
+ROOT = Path(__file__).resolve().parent.parent
+S4 = str(ROOT / "configs" / "experiments" / "paper_s4.yaml")
+UDP = "udp_multicast:239.74.163.2"
+LAWS = ("pid", "afc", "ifbic", "tdcivf")
+
+
+def log(msg: str) -> None:
+    print(f"[bench {time.strftime('%H:%M:%S')}] {msg}", file=sys.stderr, flush=True)
+
+
+def machine() -> dict[str, Any]:
+    model = ""
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                model = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    return {"host": socket.gethostname(), "cores": os.cpu_count(), "cpu": model, "kernel": platform.release(),
+            "python": platform.python_version(), "date": datetime.now(timezone.utc).isoformat(timespec="seconds"),
+            "load_avg_at_start": os.getloadavg()}
+
+
+def run_cli(args: list[str], timeout: float = 900) -> dict[str, Any]:
+    proc = subprocess.run([sys.executable, "-m", "tdc_hil", *args, "--json"], capture_output=True, text=True,
+                          cwd=ROOT, timeout=timeout)
+    if proc.returncode != 0:
+        return {"error": proc.stderr.strip().splitlines()[-1] if proc.stderr.strip() else f"exit {proc.returncode}"}
+    run = json.loads(proc.stdout)["runs"][0]
+    notes = [ln for ln in proc.stderr.splitlines() if "note:" in ln]
+    if notes:
+        run["notes"] = notes
+    return run
+
+
+def product(bus: str | None, law: str, seconds: float, logging: bool, out: str) -> dict[str, Any]:
+    args = ["run", "-e", S4 if law != "ifbic" else S4.replace("paper_s4", "paper_s3"), "-c", law, "--mode", "realtime",
+            "--set", f"experiment.duration={seconds}", "--set", "drive.watchdog_periods=1000",
+            "--set", "runtime.max_missed_replies=100000", "--out", out]
+    if bus:
+        args += ["--bus", bus]
+    if not logging:
+        args.append("--no-log")
+    run = run_cli(args)
+    if "error" in run:
+        return run
+    keep = {k: run[k] for k in ("ticks", "timing", "bus_load_pct", "max_abs_error_rad", "frames") if k in run}
+    if logging and run.get("mcap"):
+        size = os.path.getsize(run["mcap"])
+        keep["mcap_bytes_per_minute"] = round(size / (run["ticks"] / 1000.0) * 60.0)
+        os.unlink(run["mcap"])
+    return keep
+
+
+def lockstep(bus: str | None, seconds: float) -> dict[str, Any]:
+    args = ["run", "-e", S4, "-c", "tdcivf", "--mode", "lockstep", "--no-log", "--set", f"experiment.duration={seconds}"]
+    if bus:
+        args += ["--bus", bus]
+    run = run_cli(args)
+    if "error" in run:
+        return run
+    t = run["timing"]
+    return {"ticks": run["ticks"], "ticks_per_s": t["rate_hz"], "realtime_factor": t["realtime_factor"],
+            "rtt_us": t["rtt_us"], "cpu_us_per_tick": t.get("cpu_us_per_tick")}
+
+
+def transport(name: str, bus: str | None, iface: tuple[str, str], quick: bool, tmp: str) -> dict[str, Any]:
+    from benchmarks import floors
+
+    long_s = 5.0 if quick else 60.0
+    law_s = 2.0 if quick else 10.0
+    out: dict[str, Any] = {"bus": bus or "embedded"}
+    log(f"{name}: echo floor ({law_s:g} s)")
+    out["floor_echo"] = floors.echo(iface[0], iface[1], law_s if quick else 20.0)
+    out["product"] = {}
+    laws = ("tdcivf",) if quick else LAWS
+    for law in laws:
+        seconds = long_s if law == "tdcivf" else law_s
+        entry = {}
+        for logging in (True, False):
+            log(f"{name}: {law} realtime {seconds:g} s, logging {'on' if logging else 'off'}")
+            entry["log_on" if logging else "log_off"] = product(bus, law, seconds, logging, tmp)
+        out["product"][law] = entry
+    log(f"{name}: lockstep throughput")
+    out["lockstep"] = lockstep(bus, 3.0 if quick else 10.0)
+    return out
+
+
+def ratios(t: dict[str, Any], floor_loop: dict[str, Any]) -> dict[str, Any]:
+    prod = t["product"].get("tdcivf", {}).get("log_on", {})
+    timing = prod.get("timing")
+    echo = t["floor_echo"]
+    if not timing:
+        return {}
+
+    def ratio(a: float | None, b: float | None) -> float | None:
+        return None if a is None or not b else round(a / b, 3)
+
+    return {
+        "lateness_p99_over_loop_floor": ratio(timing["lateness_us"]["p99"], floor_loop["lateness_us"]["p99"]),
+        "lateness_p99_over_echo_floor": ratio(timing["lateness_us"]["p99"], echo["lateness_us"]["p99"]),
+        "rtt_p50_over_echo_floor": ratio(timing["rtt_us"]["p50"], echo["rtt_us"]["p50"]),
+        "rtt_p99_over_echo_floor": ratio(timing["rtt_us"]["p99"], echo["rtt_us"]["p99"]),
+    }
+
+
+def targets(result: dict[str, Any]) -> list[dict[str, Any]]:
+    """The performance issue's targets (udp_multicast, 60 s, logging on), each with its measured value."""
+    rows: list[dict[str, Any]] = []
+
+    def add(name: str, value: float | None, limit: float, smaller_is_better: bool = True) -> None:
+        met = None if value is None else (value <= limit if smaller_is_better else value >= limit)
+        rows.append({"target": name, "limit": limit, "value": value, "met": met})
+
+    udp = result["transports"].get("udp_multicast", {})
+    prod = udp.get("product", {}).get("tdcivf", {})
+    on, off = prod.get("log_on", {}).get("timing"), prod.get("log_off", {}).get("timing")
+    if on:
+        add("udp lateness p99 <= 50 us", on["lateness_us"]["p99"], 50.0)
+        add("udp lateness max <= 1000 us", on["lateness_us"]["max"], 1000.0)
+        add("udp lost replies == 0", on["lost_replies"], 0)
+        r = udp.get("ratios", {})
+        add("udp rtt p50 <= 1.5x echo floor", r.get("rtt_p50_over_echo_floor"), 1.5)
+        add("udp rtt p99 <= 1.5x echo floor", r.get("rtt_p99_over_echo_floor"), 1.5)
+    if on and off and off["lateness_us"]["p99"]:
+        add("logging on/off lateness p99 <= 1.1", round(on["lateness_us"]["p99"] / off["lateness_us"]["p99"], 3), 1.1)
+    emb = result["transports"].get("embedded", {}).get("lockstep", {})
+    add("lockstep embedded >= 20x real time", emb.get("realtime_factor"), 20.0, smaller_is_better=False)
+    add("lockstep udp >= 5x real time", udp.get("lockstep", {}).get("realtime_factor"), 5.0, smaller_is_better=False)
+    steps = result["micro"]["step_us"]
+    add("every law's step() <= 20 us", max(v["best"] for v in steps.values()), 20.0)
+    return rows
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m benchmarks", description=__doc__.splitlines()[0])
+    ap.add_argument("--quick", action="store_true", help="short runs (under a minute)")
+    ap.add_argument("--json", help="write the full result here")
+    ap.add_argument("--skip", action="append", default=[], choices=("embedded", "udp_multicast", "socketcan"))
+    args = ap.parse_args(argv)
+
+    from tdc_hil.bus import namespace_is_isolated
+    from tdc_hil.netns import isolated_command
+
+    if "udp_multicast" not in args.skip and not namespace_is_isolated():
+        # multicast never leaves a private namespace: re-run this very command inside one
+        cmd = isolated_command([sys.executable, "-m", "benchmarks", *(argv if argv is not None else sys.argv[1:])])
+        return subprocess.call(cmd, cwd=ROOT)
+
+    from benchmarks import floors, micro
+
+    started = time.time()
+    result: dict[str, Any] = {"machine": machine(), "quick": args.quick, "transports": {}}
+    log("floor: bare deadline loop")
+    result["floor_deadline_loop"] = floors.deadline_loop(5.0 if args.quick else 30.0)
+    n = 2000 if args.quick else 20000
+    log("micro: step(), plant, codec, logging")
+    result["micro"] = {"step_us": micro.law_steps(S4, n), "plant_advance_us": micro.plant_advance(S4, n // 4),
+                       "codec_us": micro.codec_costs(n), "logging": micro.logging_cost(n)}
+    with tempfile.TemporaryDirectory(prefix="tdc-hil-bench-") as tmp:
+        plan = [("embedded", None, ("virtual", "tdc-hil-bench-echo"))]
+        if "udp_multicast" not in args.skip:
+            plan.append(("udp_multicast", UDP, ("udp_multicast", "239.74.163.3")))
+        sc = _socketcan_available()
+        if sc is None and "socketcan" not in args.skip:
+            plan.append(("socketcan", "vcan0", ("socketcan", "vcan0")))
+        else:
+            result["transports"]["socketcan"] = {"available": False, "reason": sc or "skipped"}
+        for name, bus, iface in plan:
+            if name in args.skip:
+                continue
+            t = transport(name, bus, iface, args.quick, tmp)
+            t["ratios"] = ratios(t, result["floor_deadline_loop"])
+            result["transports"][name] = t
+    result["targets"] = targets(result)
+    result["elapsed_s"] = round(time.time() - started, 1)
+    text = json.dumps(result, indent=2)
+    if args.json:
+        Path(args.json).write_text(text + "\n")
+        log(f"wrote {args.json}")
+    print(render(result))
+    return 0
+
+
+def _socketcan_available() -> str | None:
+    try:
+        s = socket.socket(socket.AF_CAN, socket.SOCK_RAW, socket.CAN_RAW)  # type: ignore[attr-defined]
+    except (OSError, AttributeError) as exc:
+        return f"no SocketCAN in this kernel ({exc})"
+    try:
+        s.bind(("vcan0",))
+    except OSError as exc:
+        return f"no vcan0 ({exc})"
+    finally:
+        s.close()
+    return None
+
+
+def _fmt(v: Any) -> str:
+    if v is None:
+        return "-"
+    if isinstance(v, float):
+        return f"{v:.1f}" if abs(v) >= 10 else f"{v:.2f}"
+    return str(v)
+
+
+def render(r: dict[str, Any]) -> str:
+    m = r["machine"]
+    lines = [f"machine: {m['cpu'] or '?'}, {m['cores']} cores, Linux {m['kernel']}, Python {m['python']} "
+             f"({'quick' if r['quick'] else 'full'} run, {r['elapsed_s']} s)", ""]
+    fl = r["floor_deadline_loop"]["lateness_us"]
+    lines.append(f"floor: bare 1 kHz deadline loop lateness p50/p99/max {_fmt(fl['p50'])}/{_fmt(fl['p99'])}/"
+                 f"{_fmt(fl['max'])} us")
+    lines.append("")
+    lines.append("| transport | run | lateness p50 / p99 / max us | rtt p50 / p99 / max us | missed | lost | "
+                 "CPU us/tick ctl / drive / log |")
+    lines.append("|---|---|---|---|---|---|---|")
+    for name, t in r["transports"].items():
+        if not t.get("floor_echo"):
+            continue
+        e = t["floor_echo"]
+        lines.append(f"| {name} | floor: python-can echo | {_fmt(e['lateness_us']['p50'])} / {_fmt(e['lateness_us']['p99'])}"
+                     f" / {_fmt(e['lateness_us']['max'])} | {_fmt(e['rtt_us']['p50'])} / {_fmt(e['rtt_us']['p99'])} / "
+                     f"{_fmt(e['rtt_us']['max'])} | - | {e['lost_replies']} | - |")
+        for law, entry in t["product"].items():
+            for key, run in entry.items():
+                tm = run.get("timing")
+                if not tm:
+                    lines.append(f"| {name} | {law}, {key} | {run.get('error')} | | | | |")
+                    continue
+                cpu = tm.get("cpu_us_per_tick") or {}
+                la, rt_ = tm["lateness_us"], tm["rtt_us"]
+                lines.append(f"| {name} | {law}, {key.replace('_', ' ')} | {_fmt(la['p50'])} / {_fmt(la['p99'])} / "
+                             f"{_fmt(la['max'])} | {_fmt(rt_['p50'])} / {_fmt(rt_['p99'])} / {_fmt(rt_['max'])} | "
+                             f"{tm['missed_deadlines']} | {tm['lost_replies']} | {_fmt(cpu.get('controller'))} / "
+                             f"{_fmt(cpu.get('drive'))} / {_fmt(cpu.get('logger'))} |")
+    lines.append("")
+    lines.append("| transport | lockstep ticks/s | x real time | ratios (product/floor): lateness p99, rtt p50, rtt p99 |")
+    lines.append("|---|---|---|---|")
+    for name, t in r["transports"].items():
+        if "lockstep" not in t:
+            continue
+        ls, ra = t["lockstep"], t.get("ratios", {})
+        lines.append(f"| {name} | {_fmt(ls.get('ticks_per_s'))} | {_fmt(ls.get('realtime_factor'))} | "
+                     f"{_fmt(ra.get('lateness_p99_over_echo_floor'))}, {_fmt(ra.get('rtt_p50_over_echo_floor'))}, "
+                     f"{_fmt(ra.get('rtt_p99_over_echo_floor'))} |")
+    mi = r["micro"]
+    lines.append("")
+    lines.append("step() us (best of 5): " + ", ".join(f"{k} {_fmt(v['best'])}" for k, v in mi["step_us"].items())
+                 + f"; plant advance (10 substeps) {_fmt(mi['plant_advance_us']['best'])} us")
+    lines.append("codec us/frame: " + ", ".join(f"{k} {_fmt(v['best'])}" for k, v in mi["codec_us"].items()))
+    lg = mi["logging"]
+    lines.append(f"logging: {lg['loop_us_per_tick']} us/tick in the loop, {lg['writer_us_per_tick']} us/tick in the "
+                 f"writer process, {lg['bytes_per_tick']} bytes/tick = {lg['bytes_per_tick'] * 60000 / 1e6:.1f} MB per "
+                 "minute at 1 kHz")
+    lines.append("")
+    lines.append("| target | limit | measured | met |")
+    lines.append("|---|---|---|---|")
+    for t in r["targets"]:
+        lines.append(f"| {t['target']} | {t['limit']} | {_fmt(t['value'])} | "
+                     f"{'-' if t['met'] is None else ('yes' if t['met'] else 'NO')} |")
+    return "\n".join(lines)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

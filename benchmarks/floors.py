@@ -1,0 +1,141 @@
+"""The floors the product is compared with, measured in the same run.
+
+* ``deadline_loop``: a bare absolute-deadline loop at 1 kHz in one process (the same sleep-then-spin
+  wait, scheduler settings and held garbage collector as the controller), doing no work;
+* ``echo``: a bare python-can echo between two processes on the same transport and with the same
+  frame count per tick as the bench (one frame out, three back), nothing else. python-can is used
+  directly here on purpose: the floor is python-can itself.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+import threading
+import time
+from typing import Any
+
+from tdc_hil import rt
+from tdc_hil.stats import percentiles_us
+
+REPLIES = 3
+
+
+def deadline_loop(seconds: float, period: float = 1e-3, spin: float = 2e-4, priority: int = 50) -> dict[str, Any]:
+    notes = rt.setup_realtime(priority, None)
+    n = int(seconds / period)
+    lateness = [0.0] * n
+    clock = rt.DeadlineClock(period, spin)
+    with rt.gc_held():
+        clock.start = time.perf_counter() + 0.002
+        for k in range(n):
+            d = clock.deadline(k)
+            lateness[k] = clock.wait_until(d) - d
+    out = {"ticks": n, "lateness_us": percentiles_us(lateness), "missed_deadlines": sum(1 for x in lateness if x >= period)}
+    if notes:
+        out["notes"] = notes
+    return out
+
+
+def _open(interface: str, channel: str):  # type: ignore[no-untyped-def]
+    import can
+
+    return can.Bus(interface=interface, channel=channel)
+
+
+def echo_server(interface: str, channel: str, seconds: float, priority: int = 40) -> None:
+    """Answer each frame with id 0x201 by three frames (like the drive), for ``seconds``."""
+    import can
+
+    rt.setup_realtime(priority, None)
+    bus = _open(interface, channel)
+    replies = [can.Message(arbitration_id=i, data=bytes(8), is_extended_id=False) for i in (0x181, 0x290, 0x310)]
+    end = time.monotonic() + seconds
+    try:
+        while time.monotonic() < end:
+            msg = bus.recv(0.1)
+            if msg is not None and msg.arbitration_id == 0x201:
+                for r in replies:
+                    bus.send(r)
+    finally:
+        bus.shutdown()
+
+
+def echo_client(interface: str, channel: str, seconds: float, period: float = 1e-3, spin: float = 2e-4,
+                timeout: float = 8e-4, priority: int = 50) -> dict[str, Any]:
+    """1 kHz: at each deadline send one frame and wait for the three replies; lateness and rtt."""
+    import can
+
+    rt.setup_realtime(priority, None)
+    bus = _open(interface, channel)
+    cmd = can.Message(arbitration_id=0x201, data=bytes(8), is_extended_id=False)
+    n = int(seconds / period)
+    lateness, rtt = [0.0] * n, [float("nan")] * n
+    lost = 0
+    clock = rt.DeadlineClock(period, spin)
+    try:
+        with rt.gc_held():
+            t_end = time.perf_counter() + 5.0
+            while time.perf_counter() < t_end:  # wait until the server answers
+                bus.send(cmd)
+                got = 0
+                w_end = time.perf_counter() + 0.05
+                while got < REPLIES and time.perf_counter() < w_end:
+                    m = bus.recv(0.01)
+                    if m is not None and m.arbitration_id != 0x201:
+                        got += 1
+                if got == REPLIES:
+                    break
+            while bus.recv(0.02) is not None:
+                pass
+            clock.start = time.perf_counter() + 0.002
+            for k in range(n):
+                d = clock.deadline(k)
+                lateness[k] = clock.wait_until(d) - d
+                sent = time.perf_counter()
+                bus.send(cmd)
+                got = 0
+                until = sent + timeout
+                while got < REPLIES:
+                    left = until - time.perf_counter()
+                    if left <= 0:
+                        break
+                    m = bus.recv(left)
+                    if m is not None and m.arbitration_id != 0x201:
+                        got += 1
+                if got == REPLIES:
+                    rtt[k] = time.perf_counter() - sent
+                else:
+                    lost += 1
+    finally:
+        bus.shutdown()
+    return {"ticks": n, "lateness_us": percentiles_us(lateness), "rtt_us": percentiles_us(rtt), "lost_replies": lost}
+
+
+def echo(interface: str, channel: str, seconds: float) -> dict[str, Any]:
+    """The echo floor: a server process (or thread, for the in-process virtual bus) and a client."""
+    if interface == "virtual":
+        server = threading.Thread(target=echo_server, args=(interface, channel, seconds + 3.0, 0), daemon=True)
+        server.start()
+        time.sleep(0.1)
+        out = echo_client(interface, channel, seconds, priority=0)
+        server.join(seconds + 5.0)
+        out["server"] = "thread (the virtual bus is in-process)"
+        return out
+    code = ("import sys; from benchmarks.floors import echo_server; "
+            f"echo_server({interface!r}, {channel!r}, {seconds + 5.0!r})")
+    proc = subprocess.Popen([sys.executable, "-c", code], cwd=os.path.dirname(os.path.dirname(__file__)))
+    try:
+        time.sleep(0.5)
+        out = echo_client(interface, channel, seconds)
+    finally:
+        proc.terminate()
+        proc.wait(10)
+    out["server"] = "process"
+    return out
+
+
+if __name__ == "__main__":
+    print(json.dumps(deadline_loop(2.0)))

@@ -1,0 +1,105 @@
+"""In-process costs: each law's step(), the plant, the codec, and the logger's share of a tick."""
+
+from __future__ import annotations
+
+import math
+import os
+import tempfile
+import time
+from typing import Any
+
+from tdc_hil.config import load_experiment
+from tdc_hil.controllers import LAWS, Measurement, make_law
+from tdc_hil.frames import Codec
+
+
+def _per_call_us(fn, n: int, repeat: int = 5) -> dict[str, float]:  # type: ignore[no-untyped-def]
+    best, total = math.inf, 0.0
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        fn(n)
+        dt = (time.perf_counter() - t0) / n
+        best, total = min(best, dt), total + dt
+    return {"best": round(best * 1e6, 3), "mean": round(total / repeat * 1e6, 3)}
+
+
+def law_steps(experiment: str, n: int) -> dict[str, Any]:
+    out = {}
+    for name in LAWS:
+        exp = load_experiment(experiment, [], (name,)) if name != "ifbic" else load_experiment(
+            experiment.replace("paper_s4", "paper_s3"), [], (name,))
+        law = make_law(name, exp)
+        samples = [Measurement(k * 1e-3, 0.1 * math.sin(k * 1e-3 * 6.0), 0.0) for k in range(n)]
+
+        def run(count: int, law=law, samples=samples) -> None:
+            law.reset()
+            step = law.step
+            for m in samples[:count]:
+                step(m)
+
+        out[name] = _per_call_us(run, n)
+    return out
+
+
+def plant_advance(experiment: str, n: int) -> dict[str, float]:
+    from firmware_sim.plant import FrictionArm
+
+    arm = FrictionArm(load_experiment(experiment).plant)
+
+    def run(count: int) -> None:
+        for k in range(count):
+            arm.advance(20.0 * math.sin(k * 0.006), 1e-3)
+
+    return _per_call_us(run, n)
+
+
+def codec_costs(n: int) -> dict[str, dict[str, float]]:
+    c = Codec()
+    fid_cmd, cmd = c.torque_command(1, 7, 12.5, 1)
+    fid_enc, enc = c.encoder(1, 7, 123456, 1)
+    fid_ft, ft = c.ft_force(16, 7, 1.0, 2.0, 3.0)
+
+    def encode_command(count: int) -> None:
+        for k in range(count):
+            c.torque_command(1, k & 0xFFFF, 12.5, 1)
+
+    def encode_encoder(count: int) -> None:
+        for k in range(count):
+            c.encoder(1, k & 0xFFFF, 123456, 1)
+
+    def encode_ft(count: int) -> None:
+        for k in range(count):
+            c.ft_force(16, k & 0xFFFF, 1.0, 2.0, 3.0)
+
+    def decode(fid: int, data: bytes):  # type: ignore[no-untyped-def]
+        def run(count: int) -> None:
+            for _ in range(count):
+                c.decode(fid, data)
+        return run
+
+    return {"encode_torque_cmd": _per_call_us(encode_command, n), "encode_encoder": _per_call_us(encode_encoder, n),
+            "encode_ft_force": _per_call_us(encode_ft, n), "decode_torque_cmd": _per_call_us(decode(fid_cmd, cmd), n),
+            "decode_encoder": _per_call_us(decode(fid_enc, enc), n), "decode_ft_force": _per_call_us(decode(fid_ft, ft), n)}
+
+
+def logging_cost(n: int, fields: int = 20) -> dict[str, Any]:
+    """The logger's cost inside the loop per tick (4 frames + 1 tick handed to the writer), and the writer's."""
+    from tdc_hil.mcap_log import McapSink
+    from tdc_hil.rt import process_cpu_seconds
+
+    with tempfile.TemporaryDirectory() as tmp:
+        path = os.path.join(tmp, "bench.mcap")
+        sink = McapSink(path, [f"f{i}" for i in range(fields)], {"fields": "[]"})
+        row = tuple(float(i) for i in range(fields))
+        w0 = process_cpu_seconds(sink.proc.pid) or 0.0
+        c0 = time.process_time()
+        for k in range(n):
+            for fid in (0x201, 0x181, 0x290, 0x310):
+                sink(k * 1e-3, fid, b"\x01\x02\x03\x04\x05\x06\x07\x08", fid == 0x201)
+            sink.tick(row)
+        loop_cpu = time.process_time() - c0
+        w1 = process_cpu_seconds(sink.proc.pid) or 0.0
+        sink.close()
+        size = os.path.getsize(path)
+    return {"loop_us_per_tick": round(loop_cpu / n * 1e6, 3), "writer_us_per_tick": round((w1 - w0) / n * 1e6, 3),
+            "bytes_per_tick": round(size / n, 1), "ticks": n}

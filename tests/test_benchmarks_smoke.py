@@ -1,0 +1,37 @@
+"""The benchmark suite runs (--quick) and its JSON keeps every raw figure. No timing is judged here."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+from conftest import ROOT
+
+
+def test_quick_benchmark_runs_and_has_the_keys(tmp_path: Path) -> None:
+    out = tmp_path / "bench.json"
+    proc = subprocess.run([sys.executable, "-m", "benchmarks", "--quick", "--json", str(out)], cwd=ROOT,
+                          capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    r = json.loads(out.read_text())
+    assert {"machine", "floor_deadline_loop", "micro", "transports", "targets"} <= set(r)
+    assert set(r["micro"]["step_us"]) == {"pid", "afc", "ifbic", "tdcivf"}
+    assert all(v["best"] > 0 for v in r["micro"]["step_us"].values())
+    assert {"loop_us_per_tick", "writer_us_per_tick", "bytes_per_tick"} <= set(r["micro"]["logging"])
+    for name in ("embedded", "udp_multicast"):
+        t = r["transports"][name]
+        echo = t["floor_echo"]
+        assert echo["rtt_us"]["p50"] is not None and echo["lateness_us"]["p99"] is not None
+        run = t["product"]["tdcivf"]["log_on"]
+        assert run["ticks"] > 0 and {"p50", "p99", "max"} <= set(run["timing"]["lateness_us"])
+        assert run["timing"]["cpu_us_per_tick"]["controller"] > 0 and run["mcap_bytes_per_minute"] > 0
+        assert "log_off" in t["product"]["tdcivf"]
+        assert t["lockstep"]["ticks_per_s"] > 0 and t["lockstep"]["realtime_factor"] > 0
+        assert set(t["ratios"]) == {"lateness_p99_over_loop_floor", "lateness_p99_over_echo_floor",
+                                    "rtt_p50_over_echo_floor", "rtt_p99_over_echo_floor"}
+    assert r["transports"]["udp_multicast"]["product"]["tdcivf"]["log_on"]["timing"]["cpu_us_per_tick"]["drive"] > 0
+    assert "socketcan" in r["transports"]
+    assert len(r["targets"]) >= 9 and all("met" in t for t in r["targets"])
+    assert "| target |" in proc.stdout
