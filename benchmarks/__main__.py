@@ -180,6 +180,8 @@ def main(argv: list[str] | None = None) -> int:
     result: dict[str, Any] = {"machine": machine(), "quick": args.quick, "transports": {}}
     log("floor: bare deadline loop")
     result["floor_deadline_loop"] = floors.deadline_loop(5.0 if args.quick else 30.0)
+    log("floor: the same loop in C")
+    result["floor_c_deadline_loop"] = floors.c_deadline_loop(5.0 if args.quick else 30.0)
     n = 2000 if args.quick else 20000
     log("micro: step(), plant, codec, logging")
     result["micro"] = {"step_us": micro.law_steps(S4, n), "plant_advance_us": micro.plant_advance(S4, n // 4),
@@ -236,8 +238,13 @@ def render(r: dict[str, Any]) -> str:
     lines = [f"machine: {m['cpu'] or '?'}, {m['cores']} cores, Linux {m['kernel']}, Python {m['python']} "
              f"({'quick' if r['quick'] else 'full'} run, {r['elapsed_s']} s)", ""]
     fl = r["floor_deadline_loop"]["lateness_us"]
-    lines.append(f"floor: bare 1 kHz deadline loop lateness p50/p99/max {_fmt(fl['p50'])}/{_fmt(fl['p99'])}/"
+    lines.append(f"floor: bare 1 kHz deadline loop (Python) lateness p50/p99/max {_fmt(fl['p50'])}/{_fmt(fl['p99'])}/"
                  f"{_fmt(fl['max'])} us")
+    cf = r.get("floor_c_deadline_loop", {})
+    if cf.get("available"):
+        c = cf["lateness_us"]
+        lines.append(f"floor: the same loop in C (clock_nanosleep, SCHED_FIFO) p50/p99/max {_fmt(c['p50'])}/"
+                     f"{_fmt(c['p99'])}/{_fmt(c['max'])} us")
     lines.append("")
     lines.append("| transport | run | lateness p50 / p99 / max us | rtt p50 / p99 / max us | missed | lost | "
                  "CPU us/tick ctl / drive / log |")

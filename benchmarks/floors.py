@@ -2,6 +2,7 @@
 
 * ``deadline_loop``: a bare absolute-deadline loop at 1 kHz in one process (the same sleep-then-spin
   wait, scheduler settings and held garbage collector as the controller), doing no work;
+* ``c_deadline_loop``: the same wait written in C (clock_nanosleep, SCHED_FIFO): the machine's floor;
 * ``echo``: a bare python-can echo between two processes on the same transport and with the same
   frame count per tick as the bench (one frame out, three back), nothing else. python-can is used
   directly here on purpose: the floor is python-can itself.
@@ -37,6 +38,25 @@ def deadline_loop(seconds: float, period: float = 1e-3, spin: float = 2e-4, prio
     if notes:
         out["notes"] = notes
     return out
+
+
+def c_deadline_loop(seconds: float, priority: int = 50) -> dict[str, object]:
+    """The same 1 kHz absolute-deadline wait in C (clock_nanosleep): what the machine itself allows."""
+    import shutil
+    import tempfile
+
+    cc = shutil.which("cc") or shutil.which("gcc")
+    if cc is None:
+        return {"available": False, "reason": "no C compiler"}
+    src = os.path.join(os.path.dirname(__file__), "cyclic.c")
+    with tempfile.TemporaryDirectory() as tmp:
+        exe = os.path.join(tmp, "cyclic")
+        build = subprocess.run([cc, "-O2", "-o", exe, src], capture_output=True, text=True)
+        if build.returncode != 0:
+            return {"available": False, "reason": build.stderr.strip()[:200]}
+        out = subprocess.run([exe, str(priority), str(int(seconds * 1000))], capture_output=True, text=True)
+    p50, p99, mx = (float(x) for x in out.stdout.split())
+    return {"available": True, "ticks": int(seconds * 1000), "lateness_us": {"p50": p50, "p99": p99, "max": mx}}
 
 
 def _open(interface: str, channel: str):  # type: ignore[no-untyped-def]
