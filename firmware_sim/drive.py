@@ -32,9 +32,11 @@ import random
 from collections import Counter
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Literal
+from typing import Any, Literal
 
-from tdc_hil.config import DrivePlantFile
+import numpy as np
+
+from tdc_hil.config import DrivePlantFile, Planar2Config
 from tdc_hil.errors import CodecError
 from tdc_hil.frames import (
     BRAKE,
@@ -84,6 +86,7 @@ class DriveCounters:
     foreign_frames: int = 0        # valid frames for other nodes or other functions
     unknown_frames: int = 0        # ids outside the map, extended, remote, error frames
     saturated: int = 0
+    incomplete_sets: int = 0       # several axes: a tick's command for some axis never came
     dropped_replies: int = 0       # fault injection
     delayed_replies: int = 0       # fault injection
     faults: Counter[str] = field(default_factory=Counter)
@@ -102,11 +105,23 @@ class DriveNode:
         self.node = d.node_id
         self.sensor_node = d.ft_sensor.node_id
         self.codec = Codec(d.encoder_counts_per_rev)
-        self.plant = FrictionArm(cfg.plant)
+        self.plant: Any
+        if isinstance(cfg.plant, Planar2Config):
+            from .planar_arm import Planar2Arm
+
+            self.plant = Planar2Arm(cfg.plant)
+            lever = 1.0
+        else:
+            self.plant = FrictionArm(cfg.plant)
+            lever = cfg.plant.length
+        self.axes = cfg.plant.joints
+        self.nodes = [self.node + i for i in range(self.axes)]
         self.encoder = EncoderModel(self.codec)
-        self.ft = FtSensorModel(d.ft_sensor, cfg.plant.length, cfg.seed)
+        self.ft = FtSensorModel(d.ft_sensor, lever, cfg.seed)
         self.period = 1.0 / cfg.rate_hz
         self.cmd_id = int(Function.TORQUE_CMD) + self.node
+        self.cmd_axis = {int(Function.TORQUE_CMD) + n: i for i, n in enumerate(self.nodes)}
+        self._set: list[TorqueCommand | None] = [None] * self.axes
         self.watchdog_timeout = d.watchdog_periods * self.period
         if mode == "lockstep":
             self.watchdog_timeout = max(self.watchdog_timeout, LOCKSTEP_WATCHDOG)
@@ -117,7 +132,7 @@ class DriveNode:
         self.fault_code = FaultCode.NONE
         self.last_seq: int | None = None
         self.last_command_time: float | None = None
-        self.applied_torque = 0.0
+        self.applied_torque: Any = 0.0 if self.axes == 1 else [0.0] * self.axes
         self.flags = 0
         self.next_heartbeat = self.started
         self.heartbeat_counter = 0
@@ -131,7 +146,7 @@ class DriveNode:
             return False
         self.state = nxt
         if nxt is not DriveState.ENABLED:
-            self.applied_torque = 0.0
+            self.applied_torque = 0.0 if self.axes == 1 else [0.0] * self.axes
         return True
 
     def fault(self, code: FaultCode, detail: int = 0) -> None:
@@ -145,7 +160,8 @@ class DriveNode:
 
     def _send_fault(self, detail: int = 0) -> None:
         seq = self.last_seq if self.last_seq is not None else 0
-        self.send(*self.codec.fault(self.node, int(self.fault_code), int(self.state), self.flags, seq, detail))
+        for node in self.nodes:
+            self.send(*self.codec.fault(node, int(self.fault_code), int(self.state), self.flags, seq, detail))
 
     # -- frames in ---------------------------------------------------------------------------
     def handle_frame(self, arbitration_id: int, data: bytes) -> None:
@@ -154,7 +170,8 @@ class DriveNode:
         if entry is None:
             self.counters.unknown_frames += 1
             return
-        if arbitration_id != self.cmd_id:
+        axis = self.cmd_axis.get(arbitration_id)
+        if axis is None:
             self.counters.foreign_frames += 1
             return
         try:
@@ -163,7 +180,27 @@ class DriveNode:
             self.counters.bad_frames += 1
             return
         assert isinstance(cmd, TorqueCommand)
-        self.on_command(cmd)
+        if self.axes == 1:
+            self.on_command((cmd,))
+        else:
+            self._collect(axis, cmd)
+
+    def _collect(self, axis: int, cmd: TorqueCommand) -> None:
+        """Several axes: one tick is the set of commands with one seq, one per axis."""
+        current = next((c.seq for c in self._set if c is not None), None)
+        if current is not None and cmd.seq != current:
+            # a newer tick began before the old set was complete: run the old one with the held torques
+            self.counters.incomplete_sets += 1
+            self.on_command(tuple(self._set))
+            self._set = [None] * self.axes
+        if self._set[axis] is not None:
+            self.counters.stale_commands += 1
+            return
+        self._set[axis] = cmd
+        if all(c is not None for c in self._set):
+            cmds = tuple(self._set)
+            self._set = [None] * self.axes
+            self.on_command(cmds)
 
     def _seq_is_new(self, seq: int) -> bool:
         """Only an enabled drive checks the order: a new master (after a fault or a disable) resyncs."""
@@ -176,8 +213,11 @@ class DriveNode:
             self.counters.skipped_commands += delta - 1
         return True
 
-    def on_command(self, cmd: TorqueCommand) -> None:
+    def on_command(self, cmds: tuple[TorqueCommand | None, ...]) -> None:
+        """One tick: the command of every axis (None for an axis whose command never came: it keeps its
+        previous torque)."""
         now = self.clock()
+        cmd = next(c for c in cmds if c is not None)
         if not self._seq_is_new(cmd.seq):
             self.counters.stale_commands += 1
             return
@@ -189,49 +229,65 @@ class DriveNode:
             dt = min(max(now - self.last_command_time, 0.0), self.watchdog_timeout)
         self.last_seq = cmd.seq
         self.last_command_time = now
-        # 2. state transitions requested by the control word
-        if cmd.control & FAULT_RESET and self.state is DriveState.FAULT:
+        # 2. state transitions requested by the control words (one state machine for all axes: they
+        #    share one safe torque off; every axis must ask for ENABLE)
+        if any(c.control & FAULT_RESET for c in cmds if c is not None) and self.state is DriveState.FAULT:
             self._fire(Event.RESET)
             self.fault_code = FaultCode.NONE
             self.flags &= ~WATCHDOG_FLAG
-        if cmd.control & ENABLE:
+        if all(c.control & ENABLE for c in cmds if c is not None):
             self._fire(Event.ENABLE)
         else:
             self._fire(Event.DISABLE)
-        # 3. the torque to apply, saturated
+        # 3. the torque to apply, saturated per axis
         self.flags &= ~SATURATED
-        torque = 0.0
-        if self.state is DriveState.ENABLED:
-            limit = self.cfg.drive.torque_limit
-            torque = cmd.torque
-            if torque > limit or torque < -limit:
-                torque = math.copysign(limit, torque)
-                self.flags |= SATURATED
-                self.counters.saturated += 1
-        self.applied_torque = torque
+        enabled = self.state is DriveState.ENABLED
+        limit = self.cfg.drive.torque_limit
+        held = self.applied_torque if self.axes > 1 else (self.applied_torque,)
+        torques = []
+        for axis, c in enumerate(cmds):
+            torque = 0.0
+            if enabled:
+                torque = c.torque if c is not None else held[axis]
+                if torque > limit or torque < -limit:
+                    torque = math.copysign(limit, torque)
+                    self.flags |= SATURATED
+                    self.counters.saturated += 1
+            torques.append(torque)
+        brake = not enabled and self.cfg.drive.brake_when_disabled
         # 4. physics
-        brake = self.state is not DriveState.ENABLED and self.cfg.drive.brake_when_disabled
-        self.plant.advance(torque, dt, brake=brake)
+        if self.axes == 1:
+            self.applied_torque = torques[0]
+            self.plant.advance(torques[0], dt, brake=brake)
+            positions: Any = (self.plant.position,)
+        else:
+            self.applied_torque = torques
+            self.plant.advance(np.asarray(torques), dt, brake=brake)
+            positions = self.plant.position.tolist()
         # 5. limits
         lo, hi = self.cfg.drive.position_limits
-        pos = self.plant.position
-        if self.state is DriveState.ENABLED and not lo <= pos <= hi:
-            self.fault(FaultCode.POSITION_LIMIT, int(round(pos * 1000)))
+        if enabled:
+            for pos in positions:
+                if not lo <= pos <= hi:
+                    self.fault(FaultCode.POSITION_LIMIT, int(round(pos * 1000)))
+                    break
         # 6. reply
-        self._reply(cmd.seq, now)
+        self._reply(cmd.seq, now, positions)
 
     def _status(self) -> int:
         brake = self.state is not DriveState.ENABLED and self.cfg.drive.brake_when_disabled
         return int(self.state) | self.flags | (BRAKE if brake else 0)
 
-    def _reply(self, seq: int, now: float) -> None:
-        counts = self.encoder.read(self.plant.position)
-        force, moment = self.ft.read(self.plant.interaction_torque)
-        frames = (
-            self.codec.encoder(self.node, seq, counts, self._status()),
-            self.codec.ft_force(self.sensor_node, seq, *force),
-            self.codec.ft_torque(self.sensor_node, seq, *moment),
-        )
+    def _reply(self, seq: int, now: float, positions: Any) -> None:
+        status = self._status()
+        if self.axes == 1:
+            force, moment = self.ft.read(self.plant.interaction_torque)
+        else:
+            force, moment = self.ft.read_tool(self.plant.end_effector_force, self.plant.tool_angle)
+        frames = [self.codec.encoder(node, seq, self.encoder.read(pos), status)
+                  for node, pos in zip(self.nodes, positions)]
+        frames.append(self.codec.ft_force(self.sensor_node, seq, *force))
+        frames.append(self.codec.ft_torque(self.sensor_node, seq, *moment))
         faults = self.cfg.drive.faults
         if faults.drop_pct > 0.0 and self.faults_rng.random() * 100.0 < faults.drop_pct:
             self.counters.dropped_replies += 1
@@ -265,7 +321,8 @@ class DriveNode:
                 and now - self.last_command_time > self.watchdog_timeout):
             if self.mode == "realtime":
                 # the last torque was applied until now; then the watchdog takes it off
-                self.plant.advance(self.applied_torque, now - self.last_command_time)
+                held = self.applied_torque if self.axes == 1 else np.asarray(self.applied_torque)
+                self.plant.advance(held, now - self.last_command_time)
                 self.last_command_time = now
             self.fault(FaultCode.WATCHDOG)
         if now >= self.next_heartbeat:
@@ -277,11 +334,12 @@ class DriveNode:
         if self.state is DriveState.FAULT:
             self._send_fault()
         uptime = int((self.clock() - self.started) * 1000)
-        self.send(*self.codec.heartbeat(self.node, int(self.state), NodeKind.DRIVE, self.heartbeat_counter, uptime))
+        for node in self.nodes:
+            self.send(*self.codec.heartbeat(node, int(self.state), NodeKind.DRIVE, self.heartbeat_counter, uptime))
         self.send(*self.codec.heartbeat(self.sensor_node, 1, NodeKind.FT_SENSOR, self.heartbeat_counter, uptime))
         self.heartbeat_counter = (self.heartbeat_counter + 1) & 0xFF
 
     def shutdown(self) -> None:
         """Torque off (the process is going away)."""
         self._fire(Event.DISABLE)
-        self.applied_torque = 0.0
+        self.applied_torque = 0.0 if self.axes == 1 else [0.0] * self.axes

@@ -6,6 +6,9 @@ quantised force/torque reading. Noise is seeded, so a lockstep run is reproducib
 
 from __future__ import annotations
 
+import math
+from typing import Any
+
 import numpy as np
 
 from tdc_hil.config import FtSensorConfig
@@ -42,8 +45,20 @@ class FtSensorModel:
         self._noise: list[list[float]] = []
 
     def read(self, interaction_torque: float) -> tuple[tuple[float, float, float], tuple[float, float, float]]:
+        fx, fy, fz, mx, my, mz = self._next_noise()
+        return (fx, interaction_torque / self.lever_arm + fy, fz), (mx, my, mz)
+
+    def read_tool(self, force_base: Any, tool_angle: float) -> tuple[tuple[float, float, float],
+                                                                     tuple[float, float, float]]:
+        """An end-effector sensor of a planar arm: the base-frame force rotated into the tool frame
+        (x along the last link), plus bias and noise."""
+        c, s = math.cos(tool_angle), math.sin(tool_angle)
+        fx_b, fy_b = float(force_base[0]), float(force_base[1])
+        fx, fy, fz, mx, my, mz = self._next_noise()
+        return (c * fx_b + s * fy_b + fx, -s * fx_b + c * fy_b + fy, fz), (mx, my, mz)
+
+    def _next_noise(self) -> list[float]:
         if not self._noise:
             block = self.rng.standard_normal((self.BLOCK, 6)) * self._scale + self._offset
             self._noise = block.tolist()[::-1]
-        fx, fy, fz, mx, my, mz = self._noise.pop()
-        return (fx, interaction_torque / self.lever_arm + fy, fz), (mx, my, mz)
+        return self._noise.pop()

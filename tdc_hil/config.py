@@ -22,7 +22,12 @@ import yaml
 from .errors import ConfigError
 from .schema import Loader, field_type, to_plain
 
-CONTROLLER_NAMES = ("pid", "afc", "ifbic", "tdcivf")
+JOINT_CONTROLLERS = ("pid", "afc", "ifbic", "tdcivf")
+CARTESIAN_CONTROLLERS = ("cartesian_ifbic", "cartesian_tdcivf")
+CONTROLLER_NAMES = JOINT_CONTROLLERS + CARTESIAN_CONTROLLERS
+
+PerJoint = float | tuple[float, ...]
+"""One value for every joint, or one per joint."""
 
 
 def _m(doc: str = "", unit: str = "", **bounds: float) -> dict[str, Any]:
@@ -59,6 +64,7 @@ class PushConfig:
 class PlantConfig:
     """One rigid link with gravity, a disturbance spring, friction, a wall and a push (eqs. 26-30)."""
 
+    kind: Literal["link"] = "link"
     inertia: float = field(default=1.0, metadata=_m("I, total inertia about the joint", "kg m^2", gt=0))
     mass: float = field(default=8.163, metadata=_m("m", "kg", ge=0))
     length: float = field(default=0.35, metadata=_m("l, joint to centre of mass and to the tip", "m", gt=0))
@@ -86,6 +92,66 @@ class PlantConfig:
     def breakaway(self) -> float:
         return self.coulomb if self.stiction is None else self.stiction
 
+    @property
+    def joints(self) -> int:
+        return 1
+
+
+@dataclass(frozen=True)
+class ForceProfileConfig:
+    """A person's push on the end effector: a force along ``direction`` (base frame; normalised),
+    piecewise linear through ``points`` = [[t, F], ...] (s, N), zero outside them."""
+
+    direction: tuple[float, float] = (0.0, 1.0)
+    points: tuple[tuple[float, float], ...] = ()
+
+    def __post_init__(self) -> None:
+        if self.direction[0] == 0.0 and self.direction[1] == 0.0:
+            raise ValueError("direction must not be the zero vector")
+        times = [p[0] for p in self.points]
+        if any(b < a for a, b in zip(times, times[1:])):
+            raise ValueError("points must be in time order")
+
+
+@dataclass(frozen=True)
+class Planar2Config:
+    """The 2-DOF planar (SCARA-type) arm of sections 5-6: M(th) thdd + V(th, thd) + G(th), joint friction.
+
+    Link i has length ``link_lengths[i]``, mass ``masses[i]`` at ``com[i]`` from its joint and inertia
+    ``inertias[i]`` about its centre of mass. ``gravity`` acts along -y of the plane (0 for a horizontal
+    SCARA). Each joint has the single link's friction model (viscous, Coulomb, Karnopp stiction).
+    """
+
+    kind: Literal["planar2"] = "planar2"
+    link_lengths: tuple[float, float] = (0.4, 0.3)
+    masses: tuple[float, float] = (8.0, 4.0)
+    com: tuple[float, float] = (0.2, 0.15)
+    inertias: tuple[float, float] = (0.11, 0.03)
+    gravity: float = field(default=0.0, metadata=_m("", "m/s^2", ge=0))
+    viscous: tuple[float, float] = (4.0, 2.0)
+    coulomb: tuple[float, float] = (6.0, 3.0)
+    stiction: tuple[float, float] | None = None
+    initial_position: tuple[float, float] = (0.0, 1.5)
+    substep_hz: float = field(default=10000.0, metadata=_m("internal integration rate", "Hz", gt=0))
+    human: ForceProfileConfig | None = None
+
+    def __post_init__(self) -> None:
+        for name in ("link_lengths", "masses", "com", "inertias"):
+            if any(v <= 0 for v in getattr(self, name)):
+                raise ValueError(f"{name} must be > 0")
+        for name in ("viscous", "coulomb"):
+            if any(v < 0 for v in getattr(self, name)):
+                raise ValueError(f"{name} must be >= 0")
+        if self.stiction is not None and any(s < c for s, c in zip(self.stiction, self.coulomb)):
+            raise ValueError("stiction must be >= coulomb on each joint")
+
+    @property
+    def joints(self) -> int:
+        return 2
+
+    @property
+    def breakaway(self) -> tuple[float, float]:
+        return self.coulomb if self.stiction is None else self.stiction
 
 # --------------------------------------------------------------------------------------- drive
 @dataclass(frozen=True)
@@ -160,7 +226,34 @@ class HoldTrajectory:
     position: float = field(default=0.0, metadata=_m("", "rad"))
 
 
-TrajectoryConfig = Eq33Trajectory | QuinticTrajectory | HoldTrajectory
+@dataclass(frozen=True)
+class CircleTrajectory:
+    """A Cartesian circle (section 6): one revolution in ``duration`` with a rest-to-rest quintic phase
+    profile, from ``start_angle`` (rad, from +x), then holding the end point."""
+
+    kind: Literal["circle"] = "circle"
+    center: tuple[float, float] = (0.35, 0.35)
+    radius: float = field(default=0.1, metadata=_m("", "m", gt=0))
+    duration: float = field(default=4.0, metadata=_m("one revolution", "s", gt=0))
+    start_angle: float = field(default=-1.5707963267948966, metadata=_m("", "rad"))
+
+
+JointTrajectory = Eq33Trajectory | QuinticTrajectory | HoldTrajectory
+
+
+@dataclass(frozen=True)
+class JointsTrajectory:
+    """One joint-space trajectory per joint (n-joint joint-space laws)."""
+
+    kind: Literal["joints"] = "joints"
+    joints: tuple[JointTrajectory, ...] = ()
+
+    def __post_init__(self) -> None:
+        if not self.joints:
+            raise ValueError("joints must list one trajectory per joint")
+
+
+TrajectoryConfig = Eq33Trajectory | QuinticTrajectory | HoldTrajectory | CircleTrajectory | JointsTrajectory
 
 
 # --------------------------------------------------------------------------------- controllers
@@ -168,9 +261,9 @@ TrajectoryConfig = Eq33Trajectory | QuinticTrajectory | HoldTrajectory
 class PidConfig:
     """u = K (e + T_D de/dt + (1/T_I) int e dt), eq. (38). ``ti: null`` disables the integral."""
 
-    k: float = field(default=1000.0, metadata=_m("K", "Nm/rad", gt=0))
-    td: float = field(default=0.05, metadata=_m("T_D", "s", ge=0))
-    ti: float | None = field(default=0.2, metadata=_m("T_I", "s", gt=0))
+    k: PerJoint = field(default=1000.0, metadata=_m("K", "Nm/rad", gt=0))
+    td: PerJoint = field(default=0.05, metadata=_m("T_D", "s", ge=0))
+    ti: PerJoint | None = field(default=0.2, metadata=_m("T_I", "s", gt=0))
 
 
 @dataclass(frozen=True)
@@ -187,12 +280,12 @@ class AfcConfig(PidConfig):
 class ImpedanceConfig:
     """Target impedance (eq. 9): either ``md``, ``bd``, ``kd`` or ``omega_d`` and ``zeta`` (eq. 43, Md = 1)."""
 
-    mbar: float = field(default=0.1, metadata=_m("Mbar, the TDE's constant inertia", "kg m^2", gt=0))
-    md: float | None = field(default=None, metadata=_m("M_d", "kg m^2", gt=0))
-    bd: float | None = field(default=None, metadata=_m("B_d", "Nms/rad", ge=0))
-    kd: float | None = field(default=None, metadata=_m("K_d", "Nm/rad", ge=0))
-    omega_d: float | None = field(default=None, metadata=_m("omega_d", "rad/s", gt=0))
-    zeta: float | None = field(default=None, metadata=_m("zeta", "", ge=0))
+    mbar: PerJoint = field(default=0.1, metadata=_m("Mbar, the TDE's constant inertia", "kg m^2", gt=0))
+    md: PerJoint | None = field(default=None, metadata=_m("M_d", "kg m^2", gt=0))
+    bd: PerJoint | None = field(default=None, metadata=_m("B_d", "Nms/rad", ge=0))
+    kd: PerJoint | None = field(default=None, metadata=_m("K_d", "Nm/rad", ge=0))
+    omega_d: PerJoint | None = field(default=None, metadata=_m("omega_d", "rad/s", gt=0))
+    zeta: PerJoint | None = field(default=None, metadata=_m("zeta", "", ge=0))
 
     def __post_init__(self) -> None:
         explicit = [v is not None for v in (self.md, self.bd, self.kd)]
@@ -224,7 +317,41 @@ class IfbicConfig(ImpedanceConfig):
 class TdcivfConfig(ImpedanceConfig):
     """TDCIVF, eqs. (18), (22)-(24) and the motion form (39)-(40)."""
 
-    gamma: float = field(default=50.0, metadata=_m("Gamma, the IVF gain", "1/s", ge=0))
+    gamma: PerJoint = field(default=50.0, metadata=_m("Gamma, the IVF gain", "1/s", ge=0))
+
+
+@dataclass(frozen=True)
+class CartesianImpedanceConfig:
+    """Cartesian target impedance (eq. 57) and the TDE's constant joint inertia Mbar (eq. 53).
+
+    ``mass`` and ``stiffness`` are the diagonals of M_xd and K_xd; B_xd = 2 zeta sqrt(M_xd K_xd) per
+    axis with ``zeta_free`` in free space and ``zeta_contact`` once the measured force exceeds
+    ``contact_threshold`` (and until it has stayed below it for ``contact_release``).
+    """
+
+    mbar: PerJoint = field(default=(0.1, 0.05), metadata=_m("Mbar, constant joint inertia (diagonal)", "kg m^2", gt=0))
+    mass: tuple[float, float] = (20.0, 20.0)
+    stiffness: tuple[float, float] = (2000.0, 500.0)
+    zeta_free: float = field(default=1.0, metadata=_m("", "", ge=0))
+    zeta_contact: float = field(default=6.0, metadata=_m("", "", ge=0))
+    contact_threshold: float = field(default=2.0, metadata=_m("|F_s| that means contact", "N", gt=0))
+    contact_release: float = field(default=0.5, metadata=_m("", "s", ge=0))
+
+    def __post_init__(self) -> None:
+        if any(v <= 0 for v in self.mass) or any(v < 0 for v in self.stiffness):
+            raise ValueError("mass must be > 0 and stiffness >= 0 on each axis")
+
+
+@dataclass(frozen=True)
+class CartesianIfbicConfig(CartesianImpedanceConfig):
+    """Cartesian IFBIC: eq. (65) with Gamma = 0."""
+
+
+@dataclass(frozen=True)
+class CartesianTdcivfConfig(CartesianImpedanceConfig):
+    """Cartesian TDCIVF, eqs. (58)-(65)."""
+
+    gamma: PerJoint = field(default=50.0, metadata=_m("Gamma, the IVF gain (per Cartesian axis)", "1/s", ge=0))
 
 
 @dataclass(frozen=True)
@@ -233,6 +360,8 @@ class ControllersConfig:
     afc: AfcConfig | None = None
     ifbic: IfbicConfig | None = None
     tdcivf: TdcivfConfig | None = None
+    cartesian_ifbic: CartesianIfbicConfig | None = None
+    cartesian_tdcivf: CartesianTdcivfConfig | None = None
 
 
 # ------------------------------------------------------------------------------------ the rest
@@ -289,7 +418,7 @@ class Experiment:
     """One experiment file, validated."""
 
     experiment: ExperimentInfo = ExperimentInfo()
-    plant: PlantConfig = PlantConfig()
+    plant: PlantConfig | Planar2Config = PlantConfig()
     drive: DriveConfig = DriveConfig()
     trajectory: TrajectoryConfig = Eq33Trajectory()  # type: ignore[assignment]
     controllers: ControllersConfig = ControllersConfig()
@@ -323,7 +452,7 @@ class Experiment:
 class DrivePlantFile:
     """What ``python -m firmware_sim --plant FILE`` reads: the plant and drive sections (and a seed)."""
 
-    plant: PlantConfig = PlantConfig()
+    plant: PlantConfig | Planar2Config = PlantConfig()
     drive: DriveConfig = DriveConfig()
     seed: int = 1
     rate_hz: float = field(default=1000.0, metadata=_m("the controller's rate (for the watchdog)", "Hz", gt=0))

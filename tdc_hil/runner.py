@@ -31,6 +31,7 @@ from .bus import BusPort
 from .busload import frame_bits
 from .config import Experiment
 from .controllers import ControlLaw, Measurement
+from .controllers.base import all_finite
 from .errors import BenchFault, CodecError
 from .frames import (
     ENABLE,
@@ -55,6 +56,17 @@ COMMON_FIELDS = (
     "tick", "t", "theta_d", "thetad_d", "thetadd_d", "theta", "velocity", "acceleration",
     "torque", "interaction_torque", "error", "lateness", "rtt", "stale", "seq",
 )
+"""The tick fields of a single-joint run, before the law's own terms."""
+
+
+def common_fields(n: int) -> tuple[str, ...]:
+    """Tick fields before the law's terms: ``COMMON_FIELDS`` for one joint; for n joints the measured
+    positions and commanded torques per joint, the measured end-effector force (base frame) and the
+    tracking error's norm (the law's terms carry its desired values and estimates)."""
+    if n == 1:
+        return COMMON_FIELDS
+    return ("tick", "t", *(f"theta_{i + 1}" for i in range(n)), *(f"torque_{i + 1}" for i in range(n)),
+            "force_x", "force_y", "error", "lateness", "rtt", "stale", "seq")
 
 
 class FrameCounters:
@@ -164,8 +176,10 @@ class ControllerNode:
         d = exp.drive
         self.codec = Codec(d.encoder_counts_per_rev)
         self.node = d.node_id
+        self.n = exp.plant.joints
+        self.nodes = [self.node + i for i in range(self.n)]
         self.sensor_node = d.ft_sensor.node_id
-        self.lever_arm = exp.plant.length
+        self.lever_arm = getattr(exp.plant, "length", 1.0)
         self.impedance = exp.experiment.task == "impedance"
         self.period = exp.period
         self.counters = FrameCounters()
@@ -178,15 +192,18 @@ class ControllerNode:
         self.notes: list[str] = []
         # reply bookkeeping for the command in flight
         self._want_seq = -1
-        self._got_encoder: Encoder | None = None
+        self._got_encoder: Encoder | None = None      # set once every axis's encoder is in
+        self._encoders: list[Encoder | None] = [None] * self.n
+        self._missing = self.n
         self._got_force: FtForce | None = None
         self._got_moment: FtTorque | None = None
         self._replied_seqs: set[int] = set()
-        self._encoder_id = int(Function.ENCODER) + self.node
+        self._encoder_axis = {int(Function.ENCODER) + node: i for i, node in enumerate(self.nodes)}
         self._force_id = int(Function.FT_FORCE) + self.sensor_node
-        self._reply_ids = {self._encoder_id, self._force_id, int(Function.FT_TORQUE) + self.sensor_node}
+        self._reply_ids = {*self._encoder_axis, self._force_id, int(Function.FT_TORQUE) + self.sensor_node}
+        self._cmd_ids = [int(Function.TORQUE_CMD) + node for node in self.nodes]
         self.terms = law.term_names
-        self.fields = COMMON_FIELDS + tuple(self.terms)
+        self.fields = common_fields(self.n) + tuple(self.terms)
 
     # -- receiving -----------------------------------------------------------------------------
     def _recv(self, timeout: float) -> tuple[int, bytes, float] | None:
@@ -209,9 +226,10 @@ class ControllerNode:
                 self.counters.add("bad_frames")
                 return
             if value.seq == self._want_seq:  # type: ignore[union-attr]
-                if fid == self._encoder_id:
-                    if self._got_encoder is None:
-                        self._take_encoder(value)  # type: ignore[arg-type]
+                axis = self._encoder_axis.get(fid)
+                if axis is not None:
+                    if self._encoders[axis] is None:
+                        self._take_encoder(value, axis)  # type: ignore[arg-type]
                         return
                 elif fid == self._force_id:
                     if self._got_force is None:
@@ -225,7 +243,7 @@ class ControllerNode:
             self.counters.add("unknown_frames")
             return
         function, node = entry
-        mine = node == self.node or (node == self.sensor_node and function in (Function.FT_FORCE, Function.FT_TORQUE))
+        mine = node in self.nodes or (node == self.sensor_node and function in (Function.FT_FORCE, Function.FT_TORQUE))
         if not mine:
             self.counters.add("foreign_frames")
             return
@@ -239,7 +257,7 @@ class ControllerNode:
             return
         if function is Function.HEARTBEAT:
             assert isinstance(value, Heartbeat)
-            if value.node == self.node:
+            if value.node == self.nodes[-1]:
                 self.last_heartbeat = time.monotonic()
                 self.drive_state = value.state
             self.counters.add("heartbeats")
@@ -262,22 +280,26 @@ class ControllerNode:
             return
         if function is Function.ENCODER:
             assert isinstance(value, Encoder)
-            if self._got_encoder is not None:
+            axis = self._encoder_axis[fid]
+            if self._encoders[axis] is not None:
                 self.counters.add("duplicate_replies")
                 return
-            self._take_encoder(value)
+            self._take_encoder(value, axis)
         elif function is Function.FT_FORCE:
             self._got_force = value  # type: ignore[assignment]
         else:
             self._got_moment = value  # type: ignore[assignment]
 
-    def _take_encoder(self, value: Encoder) -> None:
-        self._got_encoder = value
+    def _take_encoder(self, value: Encoder, axis: int) -> None:
+        self._encoders[axis] = value
         self.drive_state = value.status & 0x03
-        self._replied_seqs.add(value.seq)
-        self.counters.add("replies")
         if value.status & SATURATED:
             self.counters.add("saturated_replies")
+        self._missing -= 1
+        if self._missing == 0:
+            self._got_encoder = value
+            self._replied_seqs.add(value.seq)
+            self.counters.add("replies")
 
     def _reply_complete(self) -> bool:
         """The reply a tick needs: the encoder and the F/T force (the moments frame is logged, not awaited:
@@ -301,12 +323,22 @@ class ControllerNode:
                 # a fault frame came; the encoder reply (with FAULT status) normally follows at once
                 continue
 
-    def _send_command(self, torque: float, control: int) -> float:
+    def _send_command(self, torque: Any, control: int) -> float:
+        """TORQUE_CMD to every axis with one seq (``torque`` a float, or one per axis)."""
         self.seq = (self.seq + 1) & 0xFFFF
         self._want_seq = self.seq
         self._got_encoder = self._got_force = self._got_moment = None
-        fid, data = self.codec.torque_command(self.node, self.seq, torque, control)
-        self.port.send(fid, data)
+        self._missing = self.n
+        if self.n == 1:
+            self._encoders[0] = None
+            fid, data = self.codec.torque_command(self.node, self.seq, torque, control)
+            self.port.send(fid, data)
+        else:
+            self._encoders = [None] * self.n
+            torques = [torque] * self.n if isinstance(torque, float) else list(torque)
+            for node, tau in zip(self.nodes, torques):
+                fid, data = self.codec.torque_command(node, self.seq, float(tau), control)
+                self.port.send(fid, data)
         return time.perf_counter()
 
     # -- phases --------------------------------------------------------------------------------
@@ -357,6 +389,7 @@ class ControllerNode:
         rows: list[tuple[float, ...]] = []
         append = rows.append
         realtime = self.mode == "realtime"
+        single = self.n == 1
         period = self.period
         reply_timeout = exp.runtime.reply_timeout if realtime else exp.runtime.lockstep_timeout
         max_missed = exp.max_missed_replies
@@ -366,10 +399,11 @@ class ControllerNode:
         k = 0
         sink = self.sink
         with rt.gc_held():
-            first = self.handshake()
+            self.handshake()
             law.reset()
-            position = self.codec.position(first.counts)
+            position = self._positions()
             tau_s = self._interaction()
+            force = self._tool_force(position)
             stale = False
             # the first deadline follows the enable command by about one period (well inside the watchdog)
             clock.start = time.perf_counter() + (0.5 * period if realtime else 0.0)
@@ -382,16 +416,16 @@ class ControllerNode:
                 else:
                     lateness = 0.0
                 t = k * period
-                m = Measurement(t, position, tau_s, stale)
+                m = Measurement(t, position, tau_s, stale) if single else Measurement(t, position, tau_s, stale, force)
                 torque = law.step(m)
-                if not (isinstance(torque, float) and math.isfinite(torque)):
+                if not all_finite(torque):
                     fault = f"controller computed a non-finite torque ({torque}) at t={t:.3f} s"
                     break
                 sent = self._send_command(torque, ENABLE)
                 got = self._await_reply(sent + reply_timeout)
                 if self._got_encoder is not None:
                     rtt = (got if got is not None else time.perf_counter()) - sent
-                    position = self.codec.position(self._got_encoder.counts)
+                    position = self._positions()
                     stale = False
                     missed_in_row = 0
                 else:
@@ -400,9 +434,14 @@ class ControllerNode:
                     missed_in_row += 1
                 if self._got_force is not None:
                     tau_s = self._interaction()
-                d = law.desired
-                row = (k, t, d[0], d[1], d[2], m.position, law.velocity, law.acceleration, torque,
-                       m.interaction_torque, law.error, lateness, rtt, float(m.stale), self.seq, *law.terms())
+                    force = self._tool_force(position)
+                if single:
+                    d = law.desired
+                    row = (k, t, d[0], d[1], d[2], m.position, law.velocity, law.acceleration, torque,
+                           m.interaction_torque, law.error, lateness, rtt, float(m.stale), self.seq, *law.terms())
+                else:
+                    row = (k, t, *m.position.tolist(), *np.asarray(torque).tolist(), *m.force.tolist(),
+                           law.error_norm, lateness, rtt, float(m.stale), self.seq, *law.terms())
                 append(row)
                 sink.tick(row)
                 if self.drive_fault is not None or (self._got_encoder is not None
@@ -421,10 +460,27 @@ class ControllerNode:
         table = np.array(rows, dtype=np.float64) if rows else np.zeros((0, len(self.fields)))
         return table, fault
 
+    def _positions(self) -> Any:
+        """The encoder positions: a float for one joint, an array for several."""
+        if self.n == 1:
+            return self.codec.position(self._encoders[0].counts)  # type: ignore[union-attr]
+        return np.array([self.codec.position(e.counts) for e in self._encoders])  # type: ignore[union-attr]
+
     def _interaction(self) -> float:
         """tau_s about the joint from the F/T tangential force (zero in motion tasks is the law's job)."""
         f = self._got_force
-        return 0.0 if f is None else f.fy * self.lever_arm
+        return 0.0 if f is None or self.n != 1 else f.fy * self.lever_arm
+
+    def _tool_force(self, position: Any) -> Any:
+        """Several joints: the F/T force rotated from the tool frame into the base frame (angle th1 + th2)."""
+        if self.n == 1:
+            return None
+        f = self._got_force
+        if f is None:
+            return np.zeros(2)
+        angle = float(np.sum(position))
+        c, s = math.cos(angle), math.sin(angle)
+        return np.array([c * f.fx - s * f.fy, s * f.fx + c * f.fy])
 
     def _drive_fault_text(self) -> str:
         f = self.drive_fault

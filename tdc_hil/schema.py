@@ -139,11 +139,17 @@ class Loader:
                 hints = typing.get_type_hints(a)
                 for kind in get_args(hints["kind"]):
                     kinds[kind] = a
-            kind = value.get("kind")
+            # no kind: the first member of the union (so files written before a union existed still load)
+            kind = value.get("kind", get_args(typing.get_type_hints(args[0])["kind"])[0])
             if not isinstance(kind, str) or kind not in kinds:
                 allowed = ", ".join(repr(k) for k in kinds)
                 raise self.fail(_join(path, "kind"), f"must be one of {allowed}, got {kind!r}")
             return self._dataclass(kinds[kind], value, path)
+        tuples = [a for a in args if get_origin(a) is tuple]
+        scalars = [a for a in args if a in (float, int)]
+        if len(tuples) == 1 and len(scalars) == 1 and len(args) == 2:
+            # a scalar for every joint, or one value per joint
+            return self._value(tuples[0] if isinstance(value, list) else scalars[0], value, path, meta)
         raise TypeError(f"schema: unsupported union {tp!r} at {path}")
 
     def _tuple(self, tp: Any, value: Any, path: str, meta: Any) -> tuple[Any, ...]:
