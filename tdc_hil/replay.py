@@ -37,14 +37,23 @@ def replay_offline(path: str, controller: str | None = None, overrides: list[str
                                f"{' with --set' if parsed else ''})")
     law = make_law(name, exp)
     t = log.column("t")
-    theta = log.column("theta")
-    tau_s = log.column("interaction_torque")
     stale = log.column("stale")
-    recorded = log.column("torque")
+    n_joints = exp.plant.joints
+    if n_joints == 1:
+        theta = log.column("theta")
+        tau_s = log.column("interaction_torque")
+        recorded = log.column("torque")
+        out = np.empty(len(t))
+        for k in range(len(t)):
+            out[k] = law.step(Measurement(float(t[k]), float(theta[k]), float(tau_s[k]), bool(stale[k])))
+    else:
+        theta = np.column_stack([log.column(f"theta_{i + 1}") for i in range(n_joints)])
+        force = np.column_stack([log.column("force_x"), log.column("force_y")])
+        recorded = np.column_stack([log.column(f"torque_{i + 1}") for i in range(n_joints)])
+        out = np.empty_like(recorded)
+        for k in range(len(t)):
+            out[k] = law.step(Measurement(float(t[k]), theta[k].copy(), 0.0, bool(stale[k]), force[k].copy()))
     n = len(t)
-    out = np.empty(n)
-    for k in range(n):
-        out[k] = law.step(Measurement(float(t[k]), float(theta[k]), float(tau_s[k]), bool(stale[k])))
     diff = np.abs(out - recorded)
     same_law = name == log.controller and not parsed
     result: dict[str, Any] = {

@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import math
 import time
+from array import array
 from collections import Counter
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -375,19 +376,32 @@ class ControllerNode:
         raise BenchFault("enable_failed", f"drive node {self.node} did not enable ({state})")
 
     def disable(self) -> None:
-        """Torque off. Best effort: the drive's watchdog covers the case where this is not heard."""
+        """Torque off. Best effort: the drive's watchdog covers the case where this is not heard.
+
+        Then the last frames are read in (the moments frame of the final ticks is not awaited by
+        them) so that the log holds every frame that crossed the bus."""
         try:
             self._send_command(0.0, Control.NONE)
-            self._await_reply(time.perf_counter() + (0.2 if self.mode == "realtime" else 1.0))
+            until = time.perf_counter() + (0.2 if self.mode == "realtime" else 1.0)
+            self._await_reply(until)
+            while self._got_moment is None and time.perf_counter() < until:
+                frame = self._recv(max(0.0, until - time.perf_counter()))
+                if frame is None:
+                    if self.pump is not None:
+                        break
+                    continue
+                self._sort(frame[0], frame[1])
         except Exception as exc:  # noqa: BLE001 - the run is ending; say it and go on
             self.notes.append(f"disable command not confirmed: {exc}")
 
-    def run(self) -> tuple[np.ndarray, str | None]:
-        """Handshake, the ticks, disable. Returns (tick table, fault cause or None)."""
+    def run(self) -> tuple[dict[str, np.ndarray], str | None]:
+        """Handshake, the ticks, disable. Returns ({error, lateness, rtt} per tick, fault cause or None);
+        every tick's full row went to the sink."""
         exp, law = self.exp, self.law
         n = exp.ticks
-        rows: list[tuple[float, ...]] = []
-        append = rows.append
+        # what the summary needs, compactly (8 bytes a value); the full tick rows go to the sink (MCAP)
+        errors, late_s, rtt_s = array("d"), array("d"), array("d")
+        error_at = self.fields.index("error")
         realtime = self.mode == "realtime"
         single = self.n == 1
         period = self.period
@@ -442,7 +456,9 @@ class ControllerNode:
                 else:
                     row = (k, t, *m.position.tolist(), *np.asarray(torque).tolist(), *m.force.tolist(),
                            law.error_norm, lateness, rtt, float(m.stale), self.seq, *law.terms())
-                append(row)
+                errors.append(row[error_at])
+                late_s.append(lateness)
+                rtt_s.append(rtt)
                 sink.tick(row)
                 if self.drive_fault is not None or (self._got_encoder is not None
                                                     and self._got_encoder.status & 0x03 != DriveState.ENABLED):
@@ -457,7 +473,7 @@ class ControllerNode:
                     break
         self.loop_ended = time.perf_counter()
         self.disable()
-        table = np.array(rows, dtype=np.float64) if rows else np.zeros((0, len(self.fields)))
+        table = {"error": np.frombuffer(errors), "lateness": np.frombuffer(late_s), "rtt": np.frombuffer(rtt_s)}
         return table, fault
 
     def _positions(self) -> Any:
@@ -492,12 +508,11 @@ class ControllerNode:
         return f"drive node {self.node} left ENABLED (state {DriveState(state).name if state >= 0 else '?'})"
 
     # -- summary -------------------------------------------------------------------------------
-    def summarise(self, rows: np.ndarray, fault: str | None, drive_pid: int | None, bus: str) -> RunResult:
-        col = {name: i for i, name in enumerate(self.fields)}
-        n = rows.shape[0]
+    def summarise(self, rows: dict[str, np.ndarray], fault: str | None, drive_pid: int | None, bus: str) -> RunResult:
+        n = rows["error"].shape[0]
         realtime = self.mode == "realtime"
-        lateness = rows[:, col["lateness"]]
-        rtt = rows[:, col["rtt"]]
+        lateness = rows["lateness"]
+        rtt = rows["rtt"]
         missed = int(np.isnan(rtt).sum())
         late = self.counters["late_replies"]
         wall = max(getattr(self, "loop_ended", 0.0) - getattr(self, "loop_started", 0.0), 1e-9)
@@ -519,6 +534,6 @@ class ControllerNode:
         }
         return RunResult(
             controller=self.law.name, experiment=self.exp.experiment.name, mode=self.mode, bus=bus,
-            ticks=n, metrics=error_metrics(rows[:, col["error"]]), timing=timing,
+            ticks=n, metrics=error_metrics(rows["error"]), timing=timing,
             bus_load_pct=round(self.busload.load_percent(max(n, 1) * self.period), 3),
             frames=self.counters.as_dict(), drive_pid=drive_pid, fault=fault)

@@ -1,0 +1,110 @@
+"""Soak: ``python -m benchmarks.soak [--minutes 10] [--bus SPEC] [--controller NAME] [--json FILE]``.
+
+A long realtime run (default 10 minutes, logging on) that reports ticks, missed deadlines, lost
+replies, the worst lateness, and the resident memory of the controller and the drive at the start
+and at the end (sampled from /proc every few seconds): what a bench must show before anyone leaves
+it running overnight. Not part of ``make test``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import subprocess
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+ROOT = Path(__file__).resolve().parent.parent
+S4 = ROOT / "configs" / "experiments" / "paper_s4.yaml"
+
+
+def rss_kib(pid: int) -> int | None:
+    try:
+        for line in Path(f"/proc/{pid}/status").read_text().splitlines():
+            if line.startswith("VmRSS:"):
+                return int(line.split()[1])
+    except OSError:
+        return None
+    return None
+
+
+def children(pid: int) -> list[int]:
+    out: list[int] = []
+    try:
+        for task in Path(f"/proc/{pid}/task").iterdir():
+            out += [int(x) for x in (task / "children").read_text().split()]
+    except OSError:
+        pass
+    return out
+
+
+def cmdline(pid: int) -> str:
+    try:
+        return Path(f"/proc/{pid}/cmdline").read_bytes().replace(b"\0", b" ").decode()
+    except OSError:
+        return ""
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m benchmarks.soak", description=__doc__.splitlines()[0])
+    ap.add_argument("--minutes", type=float, default=10.0)
+    ap.add_argument("--bus", default="udp_multicast:239.74.163.2")
+    ap.add_argument("--controller", default="tdcivf")
+    ap.add_argument("--json")
+    ap.add_argument("--out", default=None, help="where the MCAP goes (default: a temporary directory)")
+    args = ap.parse_args(argv)
+    from tdc_hil.bus import namespace_is_isolated
+    from tdc_hil.netns import isolated_command
+
+    if args.bus.startswith("udp_multicast") and not namespace_is_isolated():
+        return subprocess.call(isolated_command([sys.executable, "-m", "benchmarks.soak",
+                                                 *(argv if argv is not None else sys.argv[1:])]), cwd=ROOT)
+    import tempfile
+
+    out_dir = args.out or tempfile.mkdtemp(prefix="tdc-hil-soak-")
+    seconds = args.minutes * 60.0
+    cmd = [sys.executable, "-m", "tdc_hil", "run", "-e", str(S4), "-c", args.controller, "--bus", args.bus,
+           "--mode", "realtime", "--set", f"experiment.duration={seconds}", "--set", "drive.watchdog_periods=1000",
+           "--set", "runtime.max_missed_replies=100000", "--out", out_dir, "--json"]
+    proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    samples: list[dict[str, Any]] = []
+    drive = None
+    t0 = time.monotonic()
+    while proc.poll() is None:
+        time.sleep(5.0 if samples else 2.0)
+        if drive is None:
+            drive = next((c for c in children(proc.pid) if "firmware_sim" in cmdline(c)), None)
+        samples.append({"t_s": round(time.monotonic() - t0, 1), "controller_kib": rss_kib(proc.pid),
+                        "drive_kib": rss_kib(drive) if drive else None})
+    stdout, stderr = proc.communicate()
+    if proc.returncode != 0:
+        print(stderr, file=sys.stderr)
+        return proc.returncode
+    run = json.loads(stdout)["runs"][0]
+    good = [s for s in samples if s["controller_kib"] and s["drive_kib"]]
+    t = run["timing"]
+    result = {
+        "minutes": args.minutes, "bus": args.bus, "controller": args.controller, "ticks": run["ticks"],
+        "missed_deadlines": t["missed_deadlines"], "lost_replies": t["lost_replies"],
+        "late_replies": t["late_replies"], "lateness_us": t["lateness_us"], "rtt_us": t["rtt_us"],
+        "rss_kib": {"controller": {"start": good[0]["controller_kib"], "end": good[-1]["controller_kib"],
+                                   "max": max(s["controller_kib"] for s in good)},
+                    "drive": {"start": good[0]["drive_kib"], "end": good[-1]["drive_kib"],
+                              "max": max(s["drive_kib"] for s in good)}} if good else None,
+        "samples": samples, "mcap": run.get("mcap"),
+    }
+    text = json.dumps(result, indent=2)
+    if args.json:
+        Path(args.json).write_text(text + "\n")
+    r = result["rss_kib"]
+    print(f"soak {args.minutes:g} min over {args.bus}: {run['ticks']} ticks, {t['missed_deadlines']} missed deadlines, "
+          f"{t['lost_replies']} lost replies, lateness max {t['lateness_us']['max']} us; RSS controller "
+          f"{r['controller']['start']} -> {r['controller']['end']} KiB, drive {r['drive']['start']} -> "
+          f"{r['drive']['end']} KiB" if r else "no RSS samples")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
