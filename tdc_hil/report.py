@@ -40,6 +40,7 @@ def case_metrics(log: RunLog) -> dict[str, Any]:
     f = run_figures(log)
     out = {k: f[k] for k in ("max_abs_error_rad", "mean_abs_error_rad", "rms_error_rad", "rms_torque_nm",
                              "peak_ivf_torque_nm", "ticks")}
+    out["peak_torque_nm"] = _peak(log, "torque")
     out["peak_injection_torque_nm"] = _peak(log, "injection_torque")
     exp = _experiment(log)
     if exp is not None and exp.experiment.task == "impedance":

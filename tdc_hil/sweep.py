@@ -49,8 +49,8 @@ REPORT_DIR = "report"
 MODES = ("lockstep", "realtime")
 EXECUTORS = ("local", "dask")
 
-CASE_KEYS = ("max_abs_error_rad", "mean_abs_error_rad", "rms_error_rad", "rms_torque_nm", "peak_ivf_torque_nm",
-             "peak_injection_torque_nm", "ticks")
+CASE_KEYS = ("max_abs_error_rad", "mean_abs_error_rad", "rms_error_rad", "rms_torque_nm", "peak_torque_nm",
+             "peak_ivf_torque_nm", "peak_injection_torque_nm", "ticks")
 
 
 # ------------------------------------------------------------------------------------ naming
@@ -248,6 +248,9 @@ def run_case(spec: dict[str, Any], stop_requested: Callable[[], bool] | None = N
     from .session import run_experiment
 
     started = time.perf_counter()
+    stop = stop_requested or _stop_requested
+    if stop():  # a pool worker handed this case after the sweep was stopped: leave it for the next run
+        return {"name": spec["name"], "not_run": True}
     final = Path(spec["path"])
     partial = final.parent / PARTIAL_DIR / f"{spec['name']}-{os.getpid()}-{threading.get_ident()}"
     shutil.rmtree(partial, ignore_errors=True)
@@ -260,7 +263,7 @@ def run_case(spec: dict[str, Any], stop_requested: Callable[[], bool] | None = N
     exp = experiment_from_dict(spec["config"], f"{spec['source']} (case {spec['name']})")
     results, notes, fault = run_experiment(
         exp, (spec["controller"],), parse_bus_spec(spec["bus"] if spec["bus"] != "embedded" else None),
-        spec["mode"], "spawn", out_dir=str(partial), stop_requested=stop_requested or _stop_requested,
+        spec["mode"], "spawn", out_dir=str(partial), stop_requested=stop,
         experiment_path=spec["source"], overrides=spec["overrides"])
     written = sorted(partial.glob("*.mcap"))
     if written:
@@ -443,12 +446,15 @@ def run_sweep(plan: SweepPlan, *, jobs: int = 1, executor: str = "local", schedu
     runner = _dask(specs, scheduler, stop_requested) if executor == "dask" else _local(specs, jobs, stop_requested)
     try:
         for spec, figures in runner:
+            if figures.get("not_run"):
+                continue
             case = by_name[spec["name"]]
             notes.extend(figures.get("notes", []))
             entries[case.name] = case_entry(case, figures, False)
-            status = "FAULT" if figures.get("fault") else "done"
-            prog.case_done(case.name, status, figures.get("fault") or
-                           f"{_brief(figures)}, {figures.get('elapsed_s', 0):.1f} s")
+            status = _status(figures.get("fault"), False)
+            detail = figures.get("fault") if status == "FAULT" else \
+                f"{_brief(figures)}, {figures.get('elapsed_s', 0):.1f} s"
+            prog.case_done(case.name, status, detail)
     finally:
         prog.close()
         with contextlib.suppress(OSError):
@@ -475,6 +481,12 @@ def run_sweep(plan: SweepPlan, *, jobs: int = 1, executor: str = "local", schedu
     return doc
 
 
+def _status(fault: str | None, resumed: bool) -> str:
+    if fault:
+        return "interrupted" if str(fault).startswith("interrupted") else "FAULT"
+    return "resumed" if resumed else "ran"
+
+
 def _brief(figures: dict[str, Any]) -> str:
     m = figures.get("max_abs_error_rad")
     return f"max|e| {m:.6f} rad" if isinstance(m, float) else ""
@@ -489,7 +501,7 @@ def render_sweep(doc: dict[str, Any]) -> str:
                "rms tau Nm", "peak ivf Nm", "ticks", "status"]
     rows = []
     for c in doc["cases"]:
-        status = "FAULT" if c.get("fault") else ("resumed" if c["resumed"] else "ran")
+        status = _status(c.get("fault"), c["resumed"])
         shown = [format_value(v) or json.dumps(v) for v in c["params"].values()]
         rows.append([c["name"], c["controller"], *shown, _f(c["max_abs_error_rad"], ".6f"),
                      _f(c["mean_abs_error_rad"], ".6f"), _f(c["rms_error_rad"], ".6f"), _f(c["rms_torque_nm"], ".3f"),
