@@ -85,7 +85,7 @@ def codec_costs(n: int) -> dict[str, dict[str, float]]:
 def logging_cost(n: int, fields: int = 20) -> dict[str, Any]:
     """The logger's cost inside the loop per tick (4 frames + 1 tick handed to the writer), and the writer's."""
     from tdc_hil.mcap_log import McapSink
-    from tdc_hil.rt import process_cpu_seconds
+    from tdc_hil.procfs import cpu_seconds as process_cpu_seconds
 
     with tempfile.TemporaryDirectory() as tmp:
         path = os.path.join(tmp, "bench.mcap")

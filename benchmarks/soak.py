@@ -16,35 +16,10 @@ import time
 from pathlib import Path
 from typing import Any
 
+from tdc_hil.procfs import children, cmdline, rss_kib
+
 ROOT = Path(__file__).resolve().parent.parent
 S4 = ROOT / "configs" / "experiments" / "paper_s4.yaml"
-
-
-def rss_kib(pid: int) -> int | None:
-    try:
-        for line in Path(f"/proc/{pid}/status").read_text().splitlines():
-            if line.startswith("VmRSS:"):
-                return int(line.split()[1])
-    except OSError:
-        return None
-    return None
-
-
-def children(pid: int) -> list[int]:
-    out: list[int] = []
-    try:
-        for task in Path(f"/proc/{pid}/task").iterdir():
-            out += [int(x) for x in (task / "children").read_text().split()]
-    except OSError:
-        pass
-    return out
-
-
-def cmdline(pid: int) -> str:
-    try:
-        return Path(f"/proc/{pid}/cmdline").read_bytes().replace(b"\0", b" ").decode()
-    except OSError:
-        return ""
 
 
 def main(argv: list[str] | None = None) -> int:

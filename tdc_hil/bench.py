@@ -27,7 +27,7 @@ from typing import Literal
 
 import yaml
 
-from . import rt
+from . import procfs, rt
 from .bus import BusPort, BusSpec, embedded_channel, open_bus, open_embedded
 from .config import DrivePlantFile, Experiment
 from .controllers import make_law
@@ -165,11 +165,11 @@ def _run(exp: Experiment, law, port: BusPort, mode: Mode, pump, handle: DriveHan
         notes.extend(rt.setup_realtime(exp.runtime.realtime_priority, exp.runtime.cpu))
     other = handle.pid if handle.pid not in (None, os.getpid()) else None
     logger = getattr(sink, "proc", None)
-    before = [rt.process_cpu_seconds(p) if p else None for p in (other, logger.pid if logger else None)]
+    before = [procfs.cpu_seconds(p) if p else None for p in (other, logger.pid if logger else None)]
     cpu0 = time.process_time()
     rows, fault = node.run()
     cpu = time.process_time() - cpu0
-    after = [rt.process_cpu_seconds(p) if p else None for p in (other, logger.pid if logger else None)]
+    after = [procfs.cpu_seconds(p) if p else None for p in (other, logger.pid if logger else None)]
     notes.extend(node.notes)
     result = node.summarise(rows, fault, handle.pid, bus)
     ticks = max(result.ticks, 1)

@@ -40,16 +40,6 @@ def setup_realtime(priority: int, cpu: int | None) -> list[str]:
     return notes
 
 
-def process_cpu_seconds(pid: int) -> float | None:
-    """User + system CPU time a process has used so far (from /proc; None if it is gone)."""
-    try:
-        with open(f"/proc/{pid}/stat", "rb") as f:
-            fields = f.read().rsplit(b")", 1)[1].split()
-    except OSError:
-        return None
-    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
-
-
 @contextmanager
 def gc_held() -> Iterator[None]:
     """The garbage collector off (and existing objects frozen) for the duration of a loop."""

@@ -20,24 +20,10 @@ import pytest
 from conftest import ROOT, S4, cli, cli_json
 
 from tdc_hil.netns import isolated_command
+from tdc_hil.procfs import children, cmdline
 
 UDP = "udp_multicast:239.74.163.2"
 pytestmark = pytest.mark.multiprocess
-
-
-def children(pid: int) -> list[int]:
-    out = []
-    for task in Path(f"/proc/{pid}/task").iterdir():
-        text = (task / "children").read_text().split()
-        out += [int(x) for x in text]
-    return out
-
-
-def cmdline(pid: int) -> str:
-    try:
-        return Path(f"/proc/{pid}/cmdline").read_bytes().replace(b"\0", b" ").decode()
-    except OSError:
-        return ""
 
 
 def mcap_ticks(path: str) -> tuple[int, dict]:  # type: ignore[type-arg]
