@@ -131,7 +131,7 @@ class Planar2Config:
     viscous: tuple[float, float] = (4.0, 2.0)
     coulomb: tuple[float, float] = (6.0, 3.0)
     stiction: tuple[float, float] | None = None
-    initial_position: tuple[float, float] = (0.0, 1.5)
+    initial_position: tuple[float, float] = (-0.115871, 1.845055)  # the default circle's start (0.35, 0.25) m, elbow up
     substep_hz: float = field(default=10000.0, metadata=_m("internal integration rate", "Hz", gt=0))
     human: ForceProfileConfig | None = None
 

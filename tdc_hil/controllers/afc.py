@@ -1,6 +1,11 @@
-"""Adaptive friction compensation on top of PID, section 4.1, eqs. (35)-(37)."""
+"""Adaptive friction compensation on top of PID, section 4.1, eqs. (35)-(37), n joints."""
 
 from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
 
 from ..config import AfcConfig
 from ..trajectories import Trajectory
@@ -8,7 +13,7 @@ from .pid import Pid
 
 
 class Afc(Pid):
-    """PID + AFC (Visioli et al.), eqs. (35)-(37) and the algorithm of section 4.1.
+    """PID + AFC (Visioli et al.), eqs. (35)-(37) and the algorithm of section 4.1, for each joint i.
 
     Friction is modelled as a polynomial of degree h in the joint velocity, with one coefficient
     vector for positive and one for negative velocity (eq. 35). Each period, with the PID output
@@ -18,30 +23,49 @@ class Afc(Pid):
     branch of eq. (35) applies: no compensation and no adaptation that period. ``velocity_source``
     chooses the eq. (24) estimate (``measured``, as in the chapter) or the desired velocity.
 
-    Coefficients are exposed as ``p_plus_0..h`` and ``p_minus_0..h``.
+    ``coefficients[1]`` and ``coefficients[-1]`` hold the + and - vectors (and ``_momentum`` their
+    last steps): lists of h+1 floats for one joint, arrays (n, h+1) for n joints, where each joint
+    picks its own set by the sign of its own velocity (numpy masks, no loop over joints). The single
+    joint keeps a float path (the same equations on Python floats: fast, and the numbers of the
+    n-joint path to the bit). Terms: ``pid_torque``, ``friction_estimate``, ``p_plus_0..h``,
+    ``p_minus_0..h`` for one joint; for n joints ``pid_torque_1..n``, ``friction_estimate_1..n``,
+    ``p_plus_<i>_<joint>`` and ``p_minus_<i>_<joint>`` (coefficient-major).
     """
 
     name = "afc"
     equations = "eqs. (35)-(37) on eq. (38)"
 
     def __init__(self, cfg: AfcConfig, period: float, trajectory: Trajectory, command_limit: float,
-                 impedance: bool = False) -> None:
+                 impedance: bool = False, *, joints: int = 1, link_lengths: Sequence[float] | None = None) -> None:
         self.eta, self.alpha, self.degree = cfg.eta, cfg.alpha, cfg.degree
         self.use_desired = cfg.velocity_source == "desired"
-        self.term_names = ("pid_torque", "friction_estimate") + tuple(
-            f"p_{side}_{i}" for side in ("plus", "minus") for i in range(cfg.degree + 1)
-        )
-        super().__init__(cfg, period, trajectory, command_limit, impedance)
+        coefficient_names = tuple(f"p_{side}_{i}" for side in ("plus", "minus") for i in range(cfg.degree + 1))
+        self.term_names = ("pid_torque", "friction_estimate") + coefficient_names
+        super().__init__(cfg, period, trajectory, command_limit, impedance, joints=joints, link_lengths=link_lengths)
+        if joints > 1:
+            self.term_names = tuple(f"{name}_{j + 1}" for name in ("pid_torque", "friction_estimate")
+                                    for j in range(joints)) + tuple(
+                f"{name}_{j + 1}" for name in coefficient_names for j in range(joints))
+            self._phi = np.ones((joints, cfg.degree + 1))
 
     def _reset_terms(self) -> None:
         super()._reset_terms()
         n = self.degree + 1
-        self.coefficients = {1: [0.0] * n, -1: [0.0] * n}
-        self._momentum = {1: [0.0] * n, -1: [0.0] * n}
-        self.pid_output = 0.0
-        self.friction_estimate = 0.0
+        if self.joints == 1:
+            self.coefficients: dict[int, Any] = {1: [0.0] * n, -1: [0.0] * n}
+            self._momentum: dict[int, Any] = {1: [0.0] * n, -1: [0.0] * n}
+        else:
+            # [0]: the + set, [1]: the - set; coefficients[+-1] are views of these
+            self._coef = np.zeros((2, self.joints, n))
+            self._mom = np.zeros((2, self.joints, n))
+            self.coefficients = {1: self._coef[0], -1: self._coef[1]}
+            self._momentum = {1: self._mom[0], -1: self._mom[1]}
+        self.pid_output: Any = self.zero()
+        self.friction_estimate: Any = self.zero()
 
-    def _torque(self) -> float:
+    def _torque(self) -> Any:
+        if self.joints > 1:
+            return self._torque_joints()
         u_r = self.pid_torque()
         self.pid_output = u_r
         qd = self.desired[1] if self.use_desired else self.velocity
@@ -65,5 +89,37 @@ class Afc(Pid):
         self.friction_estimate = estimate
         return estimate + u_r
 
-    def terms(self) -> tuple[float, ...]:
-        return (self.pid_output, self.friction_estimate, *self.coefficients[1], *self.coefficients[-1])
+    def _torque_joints(self) -> Any:
+        """The same steps for n joints at once: each joint's set chosen by the sign of its velocity with
+        masks (no loop over joints); the only loop is over the polynomial's h+1 terms."""
+        u_r = self.pid_torque()
+        self.pid_output = u_r
+        qd = self.desired[1] if self.use_desired else self.velocity
+        if not isinstance(qd, np.ndarray):
+            qd = np.full(self.joints, float(qd))
+        plus = qd > 0.0
+        minus = qd < 0.0
+        moving = plus | minus
+        on_plus, on_minus = plus[:, None], minus[:, None]
+        phi = self._phi
+        phi[:, 1:] = qd[:, None]
+        if self.degree > 1:
+            np.multiply.accumulate(phi, axis=1, out=phi)   # [1, qd, qd^2, ...] by repeated products
+        coef, mom = self._coef, self._mom
+        dp = (self.eta * u_r)[:, None] * phi + self.alpha * np.where(on_plus, mom[0], mom[1])
+        p = np.where(on_plus, coef[0], coef[1]) + dp
+        # a joint at exactly zero velocity neither adapts nor compensates
+        np.copyto(coef[0], p, where=on_plus)
+        np.copyto(coef[1], p, where=on_minus)
+        np.copyto(mom[0], dp, where=on_plus)
+        np.copyto(mom[1], dp, where=on_minus)
+        estimate = p[:, 0] + 0.0                           # summed in the float loop's order
+        for i in range(1, self.degree + 1):
+            estimate = estimate + p[:, i] * phi[:, i]
+        self.friction_estimate = np.where(moving, estimate, 0.0)
+        return np.where(moving, estimate + u_r, u_r)
+
+    def terms(self) -> tuple[Any, ...]:
+        if self.joints == 1:
+            return (self.pid_output, self.friction_estimate, *self.coefficients[1], *self.coefficients[-1])
+        return self._flat([self.pid_output, self.friction_estimate, self._coef[0].T.ravel(), self._coef[1].T.ravel()])

@@ -2,31 +2,33 @@
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from typing import Any
 
 from ..config import PidConfig
 from ..trajectories import Trajectory
-from .base import ControlLaw
+from .base import ControlLaw, per_joint
 
 
 class Pid(ControlLaw):
-    """The baseline of section 4.2, eq. (38). de/dt uses the eq. (24) velocity estimate."""
+    """The baseline of section 4.2, eq. (38), per joint with diagonal gains K, T_D, T_I.
+    de/dt uses the eq. (24) velocity estimate."""
 
     name = "pid"
     equations = "eq. (38)"
     term_names = ("p_torque", "i_torque", "d_torque", "error_integral")
 
     def __init__(self, cfg: PidConfig, period: float, trajectory: Trajectory, command_limit: float,
-                 impedance: bool = False) -> None:
-        self.k, self.td = cfg.k, cfg.td
-        self.inv_ti = 0.0 if cfg.ti is None else 1.0 / cfg.ti
-        super().__init__(period, trajectory, command_limit, impedance)
+                 impedance: bool = False, *, joints: int = 1, link_lengths: Sequence[float] | None = None) -> None:
+        self.k, self.td = per_joint(cfg.k, joints, "k"), per_joint(cfg.td, joints, "td")
+        self.inv_ti = per_joint(0.0, joints) if cfg.ti is None else 1.0 / per_joint(cfg.ti, joints, "ti")
+        super().__init__(period, trajectory, command_limit, impedance, joints=joints, link_lengths=link_lengths)
 
     def _reset_terms(self) -> None:
-        self.error_integral: Any = 0.0
-        self.p_torque: Any = 0.0
-        self.i_torque: Any = 0.0
-        self.d_torque: Any = 0.0
+        self.error_integral: Any = self.zero()
+        self.p_torque: Any = self.zero()
+        self.i_torque: Any = self.zero()
+        self.d_torque: Any = self.zero()
 
     def pid_torque(self) -> Any:
         e = self.error
