@@ -20,9 +20,9 @@ import numpy as np
 from .errors import LogFileError, UserError
 from .logfile import RunLog, read_log
 from .report_text import table
-from .stats import error_metrics, percentiles_us
+from .stats import error_metrics, error_unit, percentiles_us, tracking
 
-REQUIRED_COLUMNS = ("t", "theta_d", "theta", "error", "torque", "lateness", "rtt")
+REQUIRED_COLUMNS = ("t", "error", "lateness", "rtt")
 LINE_STYLES = (":", "--", "-")
 
 
@@ -44,6 +44,16 @@ def _read(paths: Sequence[str], frames: bool = False) -> list[RunLog]:
     return logs
 
 
+def torques(log: RunLog) -> np.ndarray:
+    """Every commanded torque of a run (one joint: the ``torque`` column; n joints: ``torque_1..n``)."""
+    if log.has("torque"):
+        return log.column("torque")
+    cols = [name for name in log.fields if name.startswith("torque_")]
+    if not cols:
+        raise LogFileError(f"{log.path}: the tick table has no torque column")
+    return np.concatenate([log.column(c) for c in cols])
+
+
 def _finite_or_none(x: float) -> float | None:
     return float(x) if math.isfinite(x) else None
 
@@ -51,7 +61,7 @@ def _finite_or_none(x: float) -> float | None:
 def run_figures(log: RunLog) -> dict[str, Any]:
     """The comparison figures of one run, from its tick table."""
     error = _column(log, "error")
-    torque = _column(log, "torque")
+    torque = torques(log)
     rtt = _column(log, "rtt")
     mode = log.run.get("mode", "?")
     tq = torque[np.isfinite(torque)]
@@ -72,7 +82,7 @@ def run_figures(log: RunLog) -> dict[str, Any]:
         "controller": log.controller,
         "experiment": log.experiment,
         "ticks": int(log.ticks.shape[0]),
-        **error_metrics(error),
+        **error_metrics(error, error_unit(log.controller)),
         "rms_torque_nm": rms_torque,
         "peak_ivf_torque_nm": peak_ivf,
         "timing": {
@@ -101,14 +111,15 @@ def _fmt(v: Any, spec: str) -> str:
 def render_compare(result: dict[str, Any]) -> str:
     """A text table of :func:`compare_runs`' result, units in the headers."""
     runs = result.get("runs", [])
-    headers = ["controller", "experiment", "ticks", "max|e| [rad]", "mean|e| [rad]", "rms e [rad]",
+    headers = ["controller", "experiment", "ticks", "max|e|", "mean|e|", "rms e",
                "rms tau [Nm]", "peak ivf [Nm]", "late p99 [us]", "rtt p50 [us]", "rtt p99 [us]",
                "lost", "mode", "truncated"]
     rows = []
     for r in runs:
         t = r["timing"]
-        rows.append([r["controller"], r["experiment"], r["ticks"], _fmt(r["max_abs_error_rad"], ".6f"),
-                     _fmt(r["mean_abs_error_rad"], ".6f"), _fmt(r["rms_error_rad"], ".6f"),
+        mx, mean, rms, unit = tracking(r)
+        rows.append([r["controller"], r["experiment"], r["ticks"], f"{_fmt(mx, '.6f')} {unit}",
+                     f"{_fmt(mean, '.6f')} {unit}", f"{_fmt(rms, '.6f')} {unit}",
                      _fmt(r["rms_torque_nm"], ".3f"), _fmt(r["peak_ivf_torque_nm"], ".3f"),
                      _fmt(t["lateness_us"]["p99"], ".1f"), _fmt(t["rtt_us"]["p50"], ".1f"),
                      _fmt(t["rtt_us"]["p99"], ".1f"), t["lost_replies"], t["mode"],

@@ -168,6 +168,77 @@ def contact_figure(cases: Sequence[Any], title: str) -> Figure:
     return fig
 
 
+def cooperation_figure(cases: Sequence[Any], title: str) -> Figure:
+    """Figs. 8 and 9: end-effector position (measured and desired) and the force the person applies (from
+    the F/T frames), against time; one column per law."""
+    fig = Figure(figsize=(5.5 * max(1, len(cases)), 6.5), layout="constrained")
+    axes = fig.subplots(2, max(1, len(cases)), sharex=True, squeeze=False)
+    for j, c in enumerate(cases):
+        ax_pos, ax_f = axes[0][j], axes[1][j]
+        t = _col(c, "t")
+        for axis, color in (("x", "C0"), ("y", "C1")):
+            ax_pos.plot(t, _col(c, axis), color=color, linewidth=1.1, label=f"{axis} (encoders)")
+            ax_pos.plot(t, _col(c, f"{axis}_d"), color=color, linestyle=":", linewidth=1.0, label=f"{axis}$_d$")
+            ax_f.plot(t, _col(c, f"force_{axis}"), color=color, linewidth=0.8, label=f"$F_{{s,{axis}}}$ (F/T)")
+        ax_pos.set_ylabel("end-effector position [m]")
+        ax_f.set_ylabel("interaction force [N]")
+        ax_pos.set_title(f"({'ab'[j % 2]}) {law_label(c.controller)}: position", fontsize="medium")
+        ax_f.set_title(f"{law_label(c.controller)}: force", fontsize="medium")
+        for ax in (ax_pos, ax_f):
+            ax.set_xlabel("time [s]")
+            _finish(ax)
+    fig.suptitle(title)
+    return fig
+
+
+def circle_figure(cases: Sequence[Any], title: str) -> Figure:
+    """Fig. 10b: (a) the circle drawn in free space, desired and measured; (b) the tracking error."""
+    from .report import cooperation_phases
+
+    fig = Figure(figsize=(11.0, 4.8), layout="constrained")
+    ax_xy, ax_err = fig.subplots(1, 2)
+    for i, c in enumerate(cases):
+        t = _col(c, "t")
+        end = cooperation_phases(c.exp)["free"][1] if c.exp is not None else t[-1]
+        free = t < end
+        if i == 0:
+            ax_xy.plot(_col(c, "x_d")[free], _col(c, "y_d")[free], color="black", linestyle=":", linewidth=1.2,
+                       label="desired")
+        style = LINE_STYLES[i % len(LINE_STYLES)]
+        ax_xy.plot(_col(c, "x")[free], _col(c, "y")[free], color=f"C{i}", linestyle=style, linewidth=1.0,
+                   label=law_label(c.controller))
+        err = np.hypot(_col(c, "x_d") - _col(c, "x"), _col(c, "y_d") - _col(c, "y"))
+        ax_err.plot(t[free], 1000.0 * err[free], color=f"C{i}", linestyle=style, linewidth=1.0,
+                    label=law_label(c.controller))
+    ax_xy.set_aspect("equal", adjustable="datalim")
+    ax_xy.set_xlabel("x [m]")
+    ax_xy.set_ylabel("y [m]")
+    ax_xy.set_title("(a) the circle in free space")
+    ax_err.set_xlabel("time [s]")
+    ax_err.set_ylabel(r"tracking error $|x_d - x|$ [mm]")
+    ax_err.set_title("(b) tracking error")
+    for ax in (ax_xy, ax_err):
+        _finish(ax)
+    fig.suptitle(title)
+    return fig
+
+
+def impedance_error_figure(cases: Sequence[Any], title: str) -> Figure:
+    """Fig. 10d: the norm of the impedance error, averaged over 0.1 s, against time."""
+    from .report import impedance_error_norm
+
+    fig = Figure(figsize=(8.0, 4.5), layout="constrained")
+    ax = fig.add_subplot()
+    for i, c in enumerate(cases):
+        ax.plot(_col(c, "t"), impedance_error_norm(c.log), color=f"C{i}", linestyle=LINE_STYLES[i % len(LINE_STYLES)],
+                linewidth=1.0, label=law_label(c.controller))
+    ax.set_xlabel("time [s]")
+    ax.set_ylabel(r"$|M_{xd}(\ddot x_d-\ddot x)+B_{xd}(\dot x_d-\dot x)+K_{xd}(x_d-x)+F_s|$ [N]")
+    ax.set_title(title)
+    _finish(ax)
+    return fig
+
+
 def _key(value: Any) -> str:
     return repr(value)
 

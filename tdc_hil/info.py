@@ -8,7 +8,7 @@ import numpy as np
 
 from .logfile import read_log
 from .mcap_log import FRAMES_TOPIC, TICK_TOPIC
-from .stats import error_metrics, percentiles_us
+from .stats import error_metrics, error_unit, percentiles_us, tracking
 
 
 def log_info(path: str) -> dict[str, Any]:
@@ -45,7 +45,7 @@ def log_info(path: str) -> dict[str, Any]:
             "rtt_us": percentiles_us(rtt),
             "lost_replies": int(np.isnan(rtt).sum()),
         },
-        **error_metrics(log.column("error") if ticks else []),
+        **error_metrics(log.column("error") if ticks else [], error_unit(log.controller)),
         "metadata": sorted(log.metadata),
         "versions": {k[len("version_"):]: v for k, v in run.items() if k.startswith("version_")},
     }
@@ -64,10 +64,9 @@ def render_info(info: dict[str, Any]) -> str:
         f"ticks       {info['ticks']} of {info['ticks_planned']} planned, {info['duration_s']:.3f} s"
         + ("" if info["complete"] else "   (file truncated: recovered what was complete)"),
     ]
-    e = info
-    if e["max_abs_error_rad"] is not None:
-        lines.append(f"error       max {e['max_abs_error_rad']:.6f} rad   mean {e['mean_abs_error_rad']:.6f} rad   "
-                     f"rms {e['rms_error_rad']:.6f} rad")
+    mx, mean, rms, unit = tracking(info)
+    if mx is not None:
+        lines.append(f"error       max {mx:.6f} {unit}   mean {mean:.6f} {unit}   rms {rms:.6f} {unit}")
     t = info["timing"]
     late = t["lateness_us"]
     lines.append(f"timing      lateness p50/p99/max {late['p50']}/{late['p99']}/{late['max']} us   rtt p50/p99/max "

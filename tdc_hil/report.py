@@ -38,12 +38,16 @@ def case_metrics(log: RunLog) -> dict[str, Any]:
     from .compare import run_figures
 
     f = run_figures(log)
-    out = {k: f[k] for k in ("max_abs_error_rad", "mean_abs_error_rad", "rms_error_rad", "rms_torque_nm",
-                             "peak_ivf_torque_nm", "ticks")}
+    out = {k: f[k] for k in ("rms_torque_nm", "peak_ivf_torque_nm", "ticks")}
+    out.update({k: v for k, v in f.items() if k.startswith(("max_abs_error_", "mean_abs_error_", "rms_error_"))})
     out["peak_torque_nm"] = _peak(log, "torque")
     out["peak_injection_torque_nm"] = _peak(log, "injection_torque")
     exp = _experiment(log)
-    if exp is not None and exp.experiment.task == "impedance":
+    if exp is not None and log.controller.startswith("cartesian"):
+        coop = cooperation_metrics(log, exp)
+        if coop is not None:
+            out["cooperation"] = coop
+    elif exp is not None and exp.experiment.task == "impedance" and exp.plant.joints == 1:
         contact = contact_metrics(log, exp)
         if contact is not None:
             out["contact"] = contact
@@ -112,6 +116,76 @@ def contact_metrics(log: RunLog, exp: Any) -> dict[str, Any] | None:
     wall = exp.plant.wall
     if wall is not None:
         out["contact_fraction"] = float(np.mean(theta > wall.position))
+    return out
+
+
+IMPEDANCE_BAND_S = 0.1
+
+
+def impedance_error_norm(log: RunLog) -> np.ndarray:
+    """|e_imp| per tick, e_imp = M_xd (xdd_d - xdd) + B_xd (xd_d - xd) + K_xd (x_d - x) + F_s, averaged
+    over the last 0.1 s (causal). Per tick it is dominated by the double differencing of quantised
+    encoder positions (one count moves the tip ~4 um: ~80 N of M_xd xdd); since e_imp = M_xd ds/dt
+    (eq. 20), the 0.1 s average is M_xd (s(t) - s(t - 0.1 s)) / 0.1 s, the band of the interaction."""
+    rate = 1.0 / float(np.median(np.diff(log.column("t")))) if log.ticks.shape[0] > 1 else 1000.0
+    w = max(1, int(round(IMPEDANCE_BAND_S * rate)))
+    window = np.ones(w) / w
+    n = log.ticks.shape[0]
+    ex = np.convolve(log.column("e_imp_x"), window)[:n]
+    ey = np.convolve(log.column("e_imp_y"), window)[:n]
+    return np.hypot(ex, ey)
+
+
+def cooperation_phases(exp: Any) -> dict[str, tuple[float, float]]:
+    """Free space (the circle and the rest after it, until the person first pushes), the push, and the
+    last second of the longest constant push (where the arm should sit at F / K_xd)."""
+    end = exp.experiment.duration
+    human = exp.plant.human
+    points = list(human.points) if human is not None else []
+    first = next((t for t, f in points if f != 0.0), end)
+    start = max((t for t, _ in points if t < first), default=first)
+    free = (0.0, start)
+    holds = [(a[0], b[0], a[1]) for a, b in zip(points, points[1:]) if a[1] == b[1] and a[1] != 0.0]
+    steady = max(holds, key=lambda h: h[1] - h[0], default=None)
+    out = {"free": free, "pushed": (start, end)}
+    if steady is not None:
+        out["steady"] = (max(steady[0], steady[1] - 1.0), steady[1])
+    return out
+
+
+def cooperation_metrics(log: RunLog, exp: Any) -> dict[str, Any] | None:
+    """Section 6's figures of merit from the tick table: the circle's max tracking error in free space
+    (Fig. 10b), the RMS impedance error while pushed (Fig. 10d), and the steady displacement along
+    the push against the target spring's F / K_xd."""
+    if not (log.has("x") and log.has("e_imp_x")) or log.ticks.shape[0] == 0:
+        return None
+    t = log.column("t")
+    x, y, xd, yd = (log.column(n) for n in ("x", "y", "x_d", "y_d"))
+    phases = cooperation_phases(exp)
+    out: dict[str, Any] = {"phases_s": phases}
+    a, b = phases["free"]
+    free = (t >= a) & (t < b)
+    err = np.hypot(xd - x, yd - y)
+    out["free_max_tracking_error_m"] = float(err[free].max()) if free.any() else None
+    a, b = phases["pushed"]
+    pushed = (t >= a) & (t < b)
+    e_imp = impedance_error_norm(log)
+    out["pushed_rms_impedance_error_n"] = float(np.sqrt(np.mean(e_imp[pushed] ** 2))) if pushed.any() else None
+    if log.has("s_x"):
+        s = np.hypot(log.column("s_x"), log.column("s_y"))
+        out["pushed_rms_sliding_m_s"] = float(np.sqrt(np.mean(s[pushed] ** 2))) if pushed.any() else None
+    if "steady" in phases and exp.plant.human is not None:
+        a, b = phases["steady"]
+        hold = (t >= a) & (t <= b)
+        d = np.array(exp.plant.human.direction, dtype=float)
+        d /= np.linalg.norm(d)
+        stiffness = np.array(getattr(exp.controllers, log.controller).stiffness, dtype=float)
+        force = np.array([log.column("force_x")[hold].mean(), log.column("force_y")[hold].mean()])
+        disp = np.array([(x - xd)[hold].mean(), (y - yd)[hold].mean()])
+        along = float(disp @ d)
+        expected = float((force / stiffness) @ d)
+        out.update({"steady_force_n": float(force @ d), "steady_displacement_m": along,
+                    "target_displacement_m": expected, "steady_relative_error": along / expected - 1.0})
     return out
 
 
@@ -208,7 +282,8 @@ def _natural(text: str) -> list[Any]:
 
 # ------------------------------------------------------------------------------------ labels
 def law_label(name: str) -> str:
-    return {"pid": "PID", "afc": "PID + AFC", "ifbic": "IFBIC", "tdcivf": "TDCIVF"}.get(name, name)
+    return {"pid": "PID", "afc": "PID + AFC", "ifbic": "IFBIC", "tdcivf": "TDCIVF", "cartesian_ifbic": "Cartesian IFBIC",
+            "cartesian_tdcivf": "Cartesian TDCIVF"}.get(name, name)
 
 
 def parameter_unit(parameter: str | None, controller: str = "tdcivf") -> str:
@@ -288,8 +363,11 @@ def case_table(cases: Sequence[CaseRecord]) -> str:
     if param:
         unit = parameter_unit(param, cases[0].controller)
         headers.append(f"{param}{f' [{unit}]' if unit else ''}")
-    headers += [r"max \|e\| [rad]", r"mean \|e\| [rad]", "RMS e [rad]", "RMS torque [Nm]", r"peak \|IVF\| [Nm]",
-                "ticks", "status"]
+    from .stats import tracking
+
+    unit = tracking(cases[0].metrics)[3] if cases else "rad"
+    headers += [rf"max \|e\| [{unit}]", rf"mean \|e\| [{unit}]", f"RMS e [{unit}]", "RMS torque [Nm]",
+                r"peak \|IVF\| [Nm]", "ticks", "status"]
     rows = []
     for c in cases:
         from .sweep import format_value
@@ -298,7 +376,8 @@ def case_table(cases: Sequence[CaseRecord]) -> str:
         row = [f"`{c.name}`", law_label(c.controller)]
         if param:
             row.append(format_value(c.value) or str(c.value))
-        row += [_f(m["max_abs_error_rad"], ".6f"), _f(m["mean_abs_error_rad"], ".6f"), _f(m["rms_error_rad"], ".6f"),
+        mx, mean, rms, _ = tracking(m)
+        row += [_f(mx, ".6f"), _f(mean, ".6f"), _f(rms, ".6f"),
                 _f(m["rms_torque_nm"], ".3f"), _f(m["peak_ivf_torque_nm"], ".3f"), str(m["ticks"]), _status(c)]
         rows.append(row)
     return _md_table(headers, rows)
@@ -318,6 +397,26 @@ def contact_table(cases: Sequence[CaseRecord]) -> str:
                      _f(k["predicted_interaction_torque_nm"], ".3f"), _f(k["impedance_residual_nm"], ".3f"),
                      _f(k["interaction_torque_std_nm"], ".3f"), _f(100.0 * frac if frac is not None else None, ".1f"),
                      _f(k["peak_interaction_torque_nm"], ".2f"), _f(k["rms_sliding_rad_s"], ".4f")])
+    return _md_table(headers, rows) if rows else ""
+
+
+def cooperation_table(cases: Sequence[CaseRecord]) -> str:
+    headers = ["case", "law", "free space: max \\|x_d - x\\| [mm]", "pushed: RMS \\|e_imp\\| (0.1 s) [N]",
+               "pushed: RMS \\|s\\| [mm/s]", "steady push [N]", "displacement [mm]", "F / K_xd [mm]", "error [%]"]
+    rows = []
+    for c in cases:
+        k = c.metrics.get("cooperation")
+        if not k:
+            continue
+        rel = k.get("steady_relative_error")
+
+        def mm(v: float | None) -> float | None:
+            return None if v is None else 1000.0 * v
+
+        rows.append([f"`{c.name}`", law_label(c.controller), _f(mm(k["free_max_tracking_error_m"]), ".3f"),
+                     _f(k["pushed_rms_impedance_error_n"], ".3f"), _f(mm(k.get("pushed_rms_sliding_m_s")), ".3f"),
+                     _f(k.get("steady_force_n"), ".2f"), _f(mm(k.get("steady_displacement_m")), ".3f"),
+                     _f(mm(k.get("target_displacement_m")), ".3f"), _f(None if rel is None else 100.0 * rel, ".1f")])
     return _md_table(headers, rows) if rows else ""
 
 
@@ -357,6 +456,12 @@ def render_markdown(groups: Sequence[tuple[str, list[CaseRecord]]],
     for name, cases in groups:
         lines += _group_header(name, cases)
         lines += [case_table(cases), ""]
+        coop = cooperation_table(cases)
+        if coop:
+            lines += ["Cooperation (section 6): free space = the circle and the rest after it; pushed = while the "
+                      "person pushes; the impedance error averaged over 0.1 s (see `impedance_error_norm`); steady "
+                      "= the last second of the longest constant push, against the target spring F / K_xd:", "",
+                      coop, ""]
         contact = contact_table(cases)
         if contact:
             lines += ["Contact against the target impedance (settled: the last "
@@ -382,6 +487,14 @@ def build_figures(groups: Sequence[tuple[str, list[CaseRecord]]]) -> list[tuple[
         label = first.figure or name
         nums = figure_numbers(first.figure)
         task = first.exp.experiment.task if first.exp is not None else "motion"
+        if first.controller.startswith("cartesian"):
+            out.append((name, f"{stem}_responses.png", f"{label}: position and force responses (Figs. 8, 9)",
+                        F.cooperation_figure(cases, f"{label}: position and force responses")))
+            out.append((name, f"{stem}_circle.png", f"{label}: the circle in free space (Fig. 10b)",
+                        F.circle_figure(cases, f"{label}: free-space circle")))
+            out.append((name, f"{stem}_impedance_error.png", f"{label}: impedance error (Fig. 10d)",
+                        F.impedance_error_figure(cases, f"{label}: impedance error")))
+            continue
         if task == "impedance":
             out.append((name, f"{stem}_contact.png", f"{label}: position against the wall and interaction torque",
                         F.contact_figure(cases, f"{label}: {name}, impedance control against the wall")))

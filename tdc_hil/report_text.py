@@ -6,6 +6,7 @@ from collections.abc import Sequence
 from typing import Any
 
 from .runner import RunResult
+from .stats import tracking
 
 
 def _fmt(v: Any, spec: str = ".6f") -> str:
@@ -28,13 +29,14 @@ def table(headers: Sequence[str], rows: Sequence[Sequence[Any]]) -> str:
 
 
 def run_table(results: Sequence[RunResult]) -> str:
-    headers = ["controller", "max|e| rad", "mean|e| rad", "rms e rad", "ticks", "rate Hz",
+    headers = ["controller", "max|e|", "mean|e|", "rms e", "ticks", "rate Hz",
                "late p99 us", "rtt p50 us", "rtt p99 us", "lost", "bus %"]
     rows = []
     for r in results:
         t = r.timing
-        rows.append([r.controller, _fmt(r.metrics["max_abs_error_rad"]), _fmt(r.metrics["mean_abs_error_rad"]),
-                     _fmt(r.metrics["rms_error_rad"]), r.ticks, _fmt(t["rate_hz"], ".1f"),
+        mx, mean, rms, unit = tracking(r.metrics)
+        rows.append([r.controller, f"{_fmt(mx)} {unit}", f"{_fmt(mean)} {unit}", f"{_fmt(rms)} {unit}", r.ticks,
+                     _fmt(t["rate_hz"], ".1f"),
                      _fmt(t["lateness_us"]["p99"], ".1f"), _fmt(t["rtt_us"]["p50"], ".1f"),
                      _fmt(t["rtt_us"]["p99"], ".1f"), t["lost_replies"], _fmt(r.bus_load_pct, ".2f")])
     out = table(headers, rows)

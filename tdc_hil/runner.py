@@ -49,7 +49,7 @@ from .frames import (
     Heartbeat,
     classify,
 )
-from .stats import error_metrics, percentiles_us
+from .stats import error_metrics, error_unit, percentiles_us
 
 Mode = Literal["realtime", "lockstep"]
 
@@ -534,6 +534,6 @@ class ControllerNode:
         }
         return RunResult(
             controller=self.law.name, experiment=self.exp.experiment.name, mode=self.mode, bus=bus,
-            ticks=n, metrics=error_metrics(rows["error"]), timing=timing,
+            ticks=n, metrics=error_metrics(rows["error"], error_unit(self.law.name)), timing=timing,
             bus_load_pct=round(self.busload.load_percent(max(n, 1) * self.period), 3),
             frames=self.counters.as_dict(), drive_pid=drive_pid, fault=fault)

@@ -18,12 +18,25 @@ def percentiles_us(samples_s: Sequence[float] | np.ndarray) -> dict[str, float |
     return {"p50": round(float(p50) * 1e6, 2), "p99": round(float(p99) * 1e6, 2), "max": round(float(a.max()) * 1e6, 2)}
 
 
-def error_metrics(errors: Sequence[float] | np.ndarray) -> dict[str, Any]:
+def error_unit(controller: str) -> str:
+    """The unit of a law's tracking error: metres for the Cartesian laws, radians for joint-space ones."""
+    return "m" if controller.startswith("cartesian") else "rad"
+
+
+def error_metrics(errors: Sequence[float] | np.ndarray, unit: str = "rad") -> dict[str, Any]:
+    """max / mean / RMS of |error|, keyed with the unit (``max_abs_error_rad`` or ``max_abs_error_m``)."""
     e = np.abs(np.asarray(errors, dtype=float))
     if e.size == 0:
-        return {"max_abs_error_rad": None, "mean_abs_error_rad": None, "rms_error_rad": None}
+        return {f"max_abs_error_{unit}": None, f"mean_abs_error_{unit}": None, f"rms_error_{unit}": None}
     return {
-        "max_abs_error_rad": float(e.max()),
-        "mean_abs_error_rad": float(e.mean()),
-        "rms_error_rad": float(np.sqrt(np.mean(e * e))),
+        f"max_abs_error_{unit}": float(e.max()),
+        f"mean_abs_error_{unit}": float(e.mean()),
+        f"rms_error_{unit}": float(np.sqrt(np.mean(e * e))),
     }
+
+
+def tracking(metrics: dict[str, Any]) -> tuple[float | None, float | None, float | None, str]:
+    """(max, mean, RMS, unit) of whichever tracking-error figures ``metrics`` carries."""
+    unit = "m" if "max_abs_error_m" in metrics else "rad"
+    return (metrics.get(f"max_abs_error_{unit}"), metrics.get(f"mean_abs_error_{unit}"),
+            metrics.get(f"rms_error_{unit}"), unit)

@@ -49,8 +49,8 @@ REPORT_DIR = "report"
 MODES = ("lockstep", "realtime")
 EXECUTORS = ("local", "dask")
 
-CASE_KEYS = ("max_abs_error_rad", "mean_abs_error_rad", "rms_error_rad", "rms_torque_nm", "peak_torque_nm",
-             "peak_ivf_torque_nm", "peak_injection_torque_nm", "ticks")
+CASE_KEYS = ("max_abs_error_rad", "mean_abs_error_rad", "rms_error_rad", "max_abs_error_m", "mean_abs_error_m",
+             "rms_error_m", "rms_torque_nm", "peak_torque_nm", "peak_ivf_torque_nm", "peak_injection_torque_nm", "ticks")
 
 
 # ------------------------------------------------------------------------------------ naming
@@ -400,10 +400,12 @@ def case_entry(case: Case, figures: dict[str, Any], resumed: bool) -> dict[str, 
                              "params": {case.parameter: case.value} if case.parameter is not None else {},
                              "controller": case.controller}
     for key in CASE_KEYS:
-        entry[key] = figures.get(key)
+        if key in figures or not key.endswith("_m"):
+            entry[key] = figures.get(key)
     entry["ticks_planned"] = case.ticks
-    if "contact" in figures:
-        entry["contact"] = figures["contact"]
+    for extra in ("contact", "cooperation"):
+        if extra in figures:
+            entry[extra] = figures[extra]
     entry["mcap"] = case.path if Path(case.path).exists() else None
     entry["resumed"] = resumed
     entry["hash"] = case.hash
@@ -488,8 +490,10 @@ def _status(fault: str | None, resumed: bool) -> str:
 
 
 def _brief(figures: dict[str, Any]) -> str:
-    m = figures.get("max_abs_error_rad")
-    return f"max|e| {m:.6f} rad" if isinstance(m, float) else ""
+    from .stats import tracking
+
+    m, _, _, unit = tracking(figures)
+    return f"max|e| {m:.6f} {unit}" if isinstance(m, float) else ""
 
 
 def render_sweep(doc: dict[str, Any]) -> str:
@@ -497,14 +501,17 @@ def render_sweep(doc: dict[str, Any]) -> str:
     from .report_text import table
 
     param = doc.get("parameter")
-    headers = ["case", "controller", *([param] if param else []), "max|e| rad", "mean|e| rad", "rms e rad",
+    from .stats import tracking
+
+    headers = ["case", "controller", *([param] if param else []), "max|e|", "mean|e|", "rms e",
                "rms tau Nm", "peak ivf Nm", "ticks", "status"]
     rows = []
     for c in doc["cases"]:
         status = _status(c.get("fault"), c["resumed"])
         shown = [format_value(v) or json.dumps(v) for v in c["params"].values()]
-        rows.append([c["name"], c["controller"], *shown, _f(c["max_abs_error_rad"], ".6f"),
-                     _f(c["mean_abs_error_rad"], ".6f"), _f(c["rms_error_rad"], ".6f"), _f(c["rms_torque_nm"], ".3f"),
+        mx, mean, rms, unit = tracking(c)
+        rows.append([c["name"], c["controller"], *shown, f"{_f(mx, '.6f')} {unit}",
+                     f"{_f(mean, '.6f')} {unit}", f"{_f(rms, '.6f')} {unit}", _f(c["rms_torque_nm"], ".3f"),
                      _f(c["peak_ivf_torque_nm"], ".3f"), c["ticks"] if c["ticks"] is not None else "-", status])
     out = table(headers, rows)
     out += f"\nlogs: {doc['out']}"
