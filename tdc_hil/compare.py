@@ -111,15 +111,19 @@ def _fmt(v: Any, spec: str) -> str:
 def render_compare(result: dict[str, Any]) -> str:
     """A text table of :func:`compare_runs`' result, units in the headers."""
     runs = result.get("runs", [])
-    headers = ["controller", "experiment", "ticks", "max|e|", "mean|e|", "rms e",
+    units = {tracking(r)[3] for r in runs}
+    shared = units.pop() if len(units) == 1 else None   # one unit: in the headers; mixed: with each value
+    u = f" [{shared}]" if shared else ""
+    headers = ["controller", "experiment", "ticks", f"max|e|{u}", f"mean|e|{u}", f"rms e{u}",
                "rms tau [Nm]", "peak ivf [Nm]", "late p99 [us]", "rtt p50 [us]", "rtt p99 [us]",
                "lost", "mode", "truncated"]
     rows = []
     for r in runs:
         t = r["timing"]
         mx, mean, rms, unit = tracking(r)
-        rows.append([r["controller"], r["experiment"], r["ticks"], f"{_fmt(mx, '.6f')} {unit}",
-                     f"{_fmt(mean, '.6f')} {unit}", f"{_fmt(rms, '.6f')} {unit}",
+        tail = "" if shared else f" {unit}"
+        rows.append([r["controller"], r["experiment"], r["ticks"], f"{_fmt(mx, '.6f')}{tail}",
+                     f"{_fmt(mean, '.6f')}{tail}", f"{_fmt(rms, '.6f')}{tail}",
                      _fmt(r["rms_torque_nm"], ".3f"), _fmt(r["peak_ivf_torque_nm"], ".3f"),
                      _fmt(t["lateness_us"]["p99"], ".1f"), _fmt(t["rtt_us"]["p50"], ".1f"),
                      _fmt(t["rtt_us"]["p99"], ".1f"), t["lost_replies"], t["mode"],
