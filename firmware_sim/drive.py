@@ -137,6 +137,7 @@ class DriveNode:
         self.next_heartbeat = self.started
         self.heartbeat_counter = 0
         self._pending: list[tuple[float, int, int, bytes]] = []  # (send_at, order, id, data)
+        self._poll_at = self.started
         self._order = 0
 
     # -- state machine -----------------------------------------------------------------------
@@ -229,13 +230,16 @@ class DriveNode:
             dt = min(max(now - self.last_command_time, 0.0), self.watchdog_timeout)
         self.last_seq = cmd.seq
         self.last_command_time = now
+        if now + self.watchdog_timeout < self._poll_at:
+            self._poll_at = now + self.watchdog_timeout  # an enabled drive's watchdog may be due first
         # 2. state transitions requested by the control words (one state machine for all axes: they
         #    share one safe torque off; every axis must ask for ENABLE)
-        if any(c.control & FAULT_RESET for c in cmds if c is not None) and self.state is DriveState.FAULT:
+        controls = [c.control for c in cmds if c is not None]
+        if self.state is DriveState.FAULT and any(ctl & FAULT_RESET for ctl in controls):
             self._fire(Event.RESET)
             self.fault_code = FaultCode.NONE
             self.flags &= ~WATCHDOG_FLAG
-        if all(c.control & ENABLE for c in cmds if c is not None):
+        if all(ctl & ENABLE for ctl in controls):
             self._fire(Event.ENABLE)
         else:
             self._fire(Event.DISABLE)
@@ -297,6 +301,7 @@ class DriveNode:
             for fid, data in frames:
                 self._order += 1
                 heapq.heappush(self._pending, (now + faults.delay, self._order, fid, data))
+                self._poll_at = min(self._poll_at, now + faults.delay)
             return
         for fid, data in frames:
             self.send(fid, data)
@@ -312,7 +317,15 @@ class DriveNode:
         return t
 
     def poll(self) -> None:
-        """Timers: delayed replies, the watchdog, heartbeats."""
+        """Timers: delayed replies, the watchdog, heartbeats (nothing to do before ``next_event()``,
+        which only moves later between polls: a command pushes the watchdog's deadline back)."""
+        now = self.clock()
+        if now < self._poll_at:
+            return
+        self._poll()
+        self._poll_at = self.next_event()
+
+    def _poll(self) -> None:
         now = self.clock()
         while self._pending and self._pending[0][0] <= now:
             _, _, fid, data = heapq.heappop(self._pending)

@@ -373,7 +373,8 @@ class Codec:
         function, node = entry
         if len(data) != DLC:
             raise CodecError(f"{function.name} 0x{arbitration_id:03X}: dlc {len(data)}, expected {DLC}")
-        data = bytes(data)
+        if type(data) is not bytes:
+            data = bytes(data)
         if function is Function.ENCODER:
             counts, seq, status, crc = _S_ENCODER.unpack(data)
             if crc != _frame_crc(arbitration_id, data[:7]):

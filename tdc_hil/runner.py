@@ -219,39 +219,23 @@ class ControllerNode:
 
     def _sort(self, fid: int, data: bytes) -> None:
         """File one received frame: a reply, a heartbeat, a fault, or something to count."""
-        if fid in self._reply_ids and len(data) == 8:
-            # fast path for the three replies of every tick
-            try:
-                value = self.codec.decode(fid, data)
-            except CodecError:
-                self.counters.add("bad_frames")
-                return
-            if value.seq == self._want_seq:  # type: ignore[union-attr]
-                axis = self._encoder_axis.get(fid)
-                if axis is not None:
-                    if self._encoders[axis] is None:
-                        self._take_encoder(value, axis)  # type: ignore[arg-type]
-                        return
-                elif fid == self._force_id:
-                    if self._got_force is None:
-                        self._got_force = value  # type: ignore[assignment]
-                        return
-                elif self._got_moment is None:
-                    self._got_moment = value  # type: ignore[assignment]
-                    return
         entry = classify(fid)
         if entry is None:
             self.counters.add("unknown_frames")
             return
         function, node = entry
-        mine = node in self.nodes or (node == self.sensor_node and function in (Function.FT_FORCE, Function.FT_TORQUE))
-        if not mine:
-            self.counters.add("foreign_frames")
-            return
+        if fid not in self._reply_ids:
+            mine = node in self.nodes or (node == self.sensor_node and function in (Function.FT_FORCE, Function.FT_TORQUE))
+            if not mine:
+                self.counters.add("foreign_frames")
+                return
         try:
             value = self.codec.decode(fid, data)
         except CodecError:
             self.counters.add("bad_frames")
+            return
+        if fid in self._reply_ids:
+            self._sort_reply(fid, function, value)
             return
         if function is Function.TORQUE_CMD:
             self.counters.add("foreign_commands")
@@ -269,27 +253,30 @@ class ControllerNode:
             self.drive_fault = value
             self.drive_state = value.state
             return
-        seq = value.seq  # type: ignore[union-attr]
-        if seq != self._want_seq:
-            delta = (self._want_seq - seq) & 0xFFFF
-            if 0 < delta < 0x8000:
-                if function is Function.ENCODER:
-                    self.counters.add("late_replies" if seq not in self._replied_seqs else "duplicate_replies")
-                    self._replied_seqs.add(seq)
-            else:
-                self.counters.add("future_replies")
+
+    def _sort_reply(self, fid: int, function: Function, value: Any) -> None:
+        """A reply frame: the one awaited, or late, duplicated or from the future."""
+        seq = value.seq
+        if seq == self._want_seq:
+            axis = self._encoder_axis.get(fid)
+            if axis is not None:
+                if self._encoders[axis] is None:
+                    self._take_encoder(value, axis)
+                else:
+                    self.counters.add("duplicate_replies")
+            elif fid == self._force_id:
+                if self._got_force is None:
+                    self._got_force = value
+            elif self._got_moment is None:
+                self._got_moment = value
             return
-        if function is Function.ENCODER:
-            assert isinstance(value, Encoder)
-            axis = self._encoder_axis[fid]
-            if self._encoders[axis] is not None:
-                self.counters.add("duplicate_replies")
-                return
-            self._take_encoder(value, axis)
-        elif function is Function.FT_FORCE:
-            self._got_force = value  # type: ignore[assignment]
+        delta = (self._want_seq - seq) & 0xFFFF
+        if 0 < delta < 0x8000:
+            if function is Function.ENCODER:
+                self.counters.add("late_replies" if seq not in self._replied_seqs else "duplicate_replies")
+                self._replied_seqs.add(seq)
         else:
-            self._got_moment = value  # type: ignore[assignment]
+            self.counters.add("future_replies")
 
     def _take_encoder(self, value: Encoder, axis: int) -> None:
         self._encoders[axis] = value

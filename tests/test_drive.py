@@ -135,3 +135,13 @@ def test_brake_holds_a_disabled_arm() -> None:
     node.plant.position = 0.5
     command(node, 1, 10.0, Control.NONE)
     assert node.plant.position == 0.5 and node.applied_torque == 0.0
+
+
+def test_watchdog_shorter_than_the_heartbeat_is_not_delayed_by_it() -> None:
+    node, sent, clock = make("realtime", watchdog_periods=20, heartbeat_interval=0.5)
+    node.poll()                  # an idle drive: next timer is the heartbeat, 0.5 s away
+    clock.t += 0.05
+    command(node, 1, 1.0)        # enabled now; its watchdog is 20 ms
+    clock.t += 0.025
+    node.poll()
+    assert node.state.name == "FAULT" and node.fault_code.name == "WATCHDOG"
