@@ -18,6 +18,7 @@ n > 1 each quantity becomes one float per joint, ``<name>_1 .. <name>_n`` (quant
 from __future__ import annotations
 
 import math
+from abc import ABC, abstractmethod
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any, ClassVar
@@ -134,7 +135,7 @@ class BackwardDifference:
         self._gap = 1
 
 
-class ControlLaw:
+class ControlLaw(ABC):
     """Base of the laws. Subclasses implement :meth:`_torque` and declare ``term_names`` (the per-joint
     quantities; flattened per joint for n > 1).
 
@@ -177,8 +178,8 @@ class ControlLaw:
         self.torque: Any = zero()
         self._reset_terms()
 
-    def _reset_terms(self) -> None:
-        pass
+    def _reset_terms(self) -> None:  # noqa: B027 - a hook: laws without internal state keep nothing
+        """Reset the law's own internal terms (a hook for subclasses)."""
 
     @property
     def velocity(self) -> Any:
@@ -216,8 +217,9 @@ class ControlLaw:
             raise ValueError(f"{self.name}: a measured end-effector force needs the link lengths")
         return joint_torque(position, force, self.link_lengths)
 
+    @abstractmethod
     def _torque(self) -> Any:
-        raise NotImplementedError  # abstract: every law overrides it
+        """The law's torque for the measurement just taken in (before the clamp)."""
 
     def terms(self) -> tuple[Any, ...]:
         """The law's terms in the order of ``term_names``: floats (flattened per joint for n > 1)."""
