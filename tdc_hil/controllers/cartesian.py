@@ -120,8 +120,24 @@ class CartesianTdcivf(ControlLaw):
             self.contact = False
         self.zeta = self.zeta_contact if self.contact else self.zeta_free
         b = self.damping = self.damping_contact if self.contact else self.damping_free
-        jac = jacobian(theta, lengths)
+        raw = self._torque()
+        self.torque = tq = clip(raw, self.command_limit)
+        if tq[0] == raw[0] and tq[1] == raw[1]:
+            self.fu_sent = self.fu
+        else:                                   # clamped (or NaN): what was really commanded, as F_u
+            self.fu_sent = self._jinv.T @ self.torque
+        self.interaction_torque = self._jac.T @ f_s
+        self.impedance_error = self.mass * (xdd_d - xdd) + b * (xd_d - xd) + self.stiffness * self.error + f_s
+        return self.torque
+
+    def _torque(self) -> Any:
+        """Eqs. (53), (59), (61), (64), (65) and (45): the joint torques before the clamp."""
+        theta, lengths = self.position, self.link_lengths
+        _, xd_d, xdd_d = self.desired
+        xd, xdd, f_s, b = self.x_velocity, self.x_acceleration, self.force, self.damping
+        self._jac = jac = jacobian(theta, lengths)
         jinv, self.singular = damped_inverse(jac, self.singular_det, self.SINGULAR_DAMPING)
+        self._jinv = jinv
         mbar_x = jinv.T @ (self.mbar[:, None] * jinv)                 # eq. (53)
         k, e = self.stiffness, self.error
         u = xdd_d + self.inv_mass * (k * e + b * (xd_d - xd) + f_s)   # eq. (59)
@@ -131,15 +147,7 @@ class CartesianTdcivf(ControlLaw):
         self.injection = mbar_x @ u
         self.ivf = mbar_x @ (self.gamma * self.sliding)
         self.fu = self.tde + self.injection + self.ivf                # eq. (65)
-        raw = jac.T @ self.fu                                         # eq. (45)
-        self.torque = tq = clip(raw, self.command_limit)
-        if tq[0] == raw[0] and tq[1] == raw[1]:
-            self.fu_sent = self.fu
-        else:                                   # clamped (or NaN): what was really commanded, as F_u
-            self.fu_sent = jinv.T @ self.torque
-        self.interaction_torque = jac.T @ f_s
-        self.impedance_error = self.mass * (xdd_d - xdd) + b * (xd_d - xd) + k * e + f_s
-        return self.torque
+        return jac.T @ self.fu                                        # eq. (45)
 
     def terms(self) -> tuple[float, ...]:
         x_d, xd_d, _ = self.desired
