@@ -126,6 +126,7 @@ class DriveNode:
         if mode == "lockstep":
             self.watchdog_timeout = max(self.watchdog_timeout, LOCKSTEP_WATCHDOG)
         self.faults_rng = random.Random(d.faults.seed)
+        self._inject = d.faults.drop_pct > 0.0 or d.faults.delay_pct > 0.0
         self.counters = DriveCounters()
         self.started = clock()
         self.state = DriveState.DISABLED
@@ -292,6 +293,10 @@ class DriveNode:
                   for node, pos in zip(self.nodes, positions)]
         frames.append(self.codec.ft_force(self.sensor_node, seq, *force))
         frames.append(self.codec.ft_torque(self.sensor_node, seq, *moment))
+        if not self._inject:
+            for fid, data in frames:
+                self.send(fid, data)
+            return
         faults = self.cfg.drive.faults
         if faults.drop_pct > 0.0 and self.faults_rng.random() * 100.0 < faults.drop_pct:
             self.counters.dropped_replies += 1

@@ -28,7 +28,7 @@ class DriveLoop:
     def service(self, timeout: float) -> None:
         """Handle what arrives within ``timeout`` seconds (at least one frame or one timer run)."""
         node = self.node
-        wait = min(timeout, max(0.0, node.next_event() - node.clock()))
+        wait = 0.0 if timeout == 0.0 else min(timeout, max(0.0, node.next_event() - node.clock()))
         frame = self.port.recv(wait)
         while frame is not None:
             node.handle_frame(frame[0], frame[1])

@@ -146,6 +146,8 @@ def _embedded_bus_class() -> type[can.BusABC]:
             self._check_if_open()
             try:
                 if timeout == 0.0:
+                    if self.queue.empty():
+                        return None
                     return self.queue.get_nowait()  # type: ignore[no-any-return]
                 return self.queue.get(True, timeout)  # type: ignore[no-any-return]
             except queue.Empty:
@@ -252,7 +254,7 @@ class BusPort:
         frames, ``ERR_FLAG`` for error frames, so that nothing on the bus goes unseen (and none of
         them can be mistaken for a frame of our 11-bit map).
         """
-        deadline = None if timeout is None else time.monotonic() + timeout
+        deadline = None if not timeout else time.monotonic() + timeout
         while True:
             try:
                 msg = self._bus.recv(timeout)
@@ -273,6 +275,8 @@ class BusPort:
                 for listener in self.listeners:
                     listener(ts, fid, data, False)
                 return fid, data, ts
+            if timeout == 0.0:
+                continue  # an own echo was dropped: look at the next frame, still without waiting
             if deadline is not None:
                 timeout = deadline - time.monotonic()
                 if timeout <= 0:

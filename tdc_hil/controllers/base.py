@@ -18,6 +18,7 @@ n > 1 each quantity becomes one float per joint, ``<name>_1 .. <name>_n`` (quant
 from __future__ import annotations
 
 import math
+import operator
 from abc import ABC, abstractmethod
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -176,6 +177,11 @@ class ControlLaw(ABC):
         self.error: Any = zero()
         self.interaction_torque: Any = zero()
         self.torque: Any = zero()
+        names = tuple(self.term_names)
+        if len(names) > 1:
+            self._get_terms = operator.attrgetter(*names)   # one C call per tick instead of a getattr each
+        else:
+            self._get_terms = lambda law: tuple(getattr(law, n) for n in names)
         self._reset_terms()
 
     def _reset_terms(self) -> None:  # noqa: B027 - a hook: laws without internal state keep nothing
@@ -224,7 +230,7 @@ class ControlLaw(ABC):
     def terms(self) -> tuple[Any, ...]:
         """The law's terms in the order of ``term_names``: floats (flattened per joint for n > 1)."""
         if self.joints == 1:
-            return tuple(getattr(self, n) for n in self.term_names)
+            return self._get_terms(self) if self.term_names else ()
         return self._flat([getattr(self, name) for name in self.joint_terms])
 
     def _flat(self, values: list[Any]) -> tuple[float, ...]:
