@@ -119,7 +119,6 @@ class DriveNode:
         self.encoder = EncoderModel(self.codec)
         self.ft = FtSensorModel(d.ft_sensor, lever, cfg.seed)
         self.period = 1.0 / cfg.rate_hz
-        self.cmd_id = int(Function.TORQUE_CMD) + self.node
         self.cmd_axis = {int(Function.TORQUE_CMD) + n: i for i, n in enumerate(self.nodes)}
         self._set: list[TorqueCommand | None] = [None] * self.axes
         self.watchdog_timeout = d.watchdog_periods * self.period

@@ -299,14 +299,6 @@ class ImpedanceConfig:
         if not any(natural) and not any(explicit):
             raise ValueError("the target impedance needs md/bd/kd or omega_d/zeta")
 
-    @property
-    def gains(self) -> tuple[float, float, float]:
-        """(M_d, B_d, K_d); from omega_d and zeta via eq. (43) with M_d = 1."""
-        if self.omega_d is not None and self.zeta is not None:
-            return 1.0, 2.0 * self.zeta * self.omega_d, self.omega_d**2
-        assert self.md is not None and self.bd is not None and self.kd is not None
-        return self.md, self.bd, self.kd
-
 
 @dataclass(frozen=True)
 class IfbicConfig(ImpedanceConfig):

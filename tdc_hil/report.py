@@ -76,9 +76,14 @@ def _experiment(log: RunLog) -> Any:
 
 
 def _kd(exp: Any, controller: str) -> float | None:
+    """K_d of a single-joint impedance law (eq. 9), or None for the other laws."""
+    from .config import ImpedanceConfig
+    from .controllers.tdc import impedance_gains
+
     cfg = getattr(exp.controllers, controller, None) if exp is not None else None
-    gains = getattr(cfg, "gains", None)
-    return float(gains[2]) if gains is not None else None
+    if not isinstance(cfg, ImpedanceConfig):
+        return None
+    return float(impedance_gains(cfg, 1)[2])
 
 
 def contact_metrics(log: RunLog, exp: Any) -> dict[str, Any] | None:

@@ -116,9 +116,6 @@ class BusLoadMeter:
             bits += n * per
         return 100.0 * bits / (bitrate * duration)
 
-    def per_tick_bits(self, ticks: int) -> float:
-        return sum(self.count.get(f, 0) * (sum(s) / len(s)) for f, s in self.samples.items()) / max(ticks, 1)
-
 
 @dataclass
 class RunResult:

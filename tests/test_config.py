@@ -17,6 +17,7 @@ from tdc_hil.config import (
     load_experiment,
     parse_override,
 )
+from tdc_hil.controllers.tdc import impedance_gains
 
 
 def test_paper_files_load_with_the_chapter_numbers() -> None:
@@ -24,14 +25,14 @@ def test_paper_files_load_with_the_chapter_numbers() -> None:
     p = s3.plant
     assert (p.mass, p.length, p.inertia, p.spring, p.gravity, p.viscous, p.coulomb) == (
         8.163, 0.35, 1.0, 10.0, 9.8, 10.0, 20.0)
-    assert s3.controllers.ifbic.gains == (1.0, 20.0, 100.0)
+    assert impedance_gains(s3.controllers.ifbic, 1) == (1.0, 20.0, 100.0)
     assert s3.experiment.rate_hz == 1000 and s3.experiment.duration == 10.0
     s4 = load_experiment(S4)
     assert s4.controllers.pid.k == 1000 and s4.controllers.pid.td == 0.05 and s4.controllers.pid.ti == 0.2
     assert s4.controllers.afc.eta == 0.001 and s4.controllers.afc.alpha == 0.7
     t = s4.controllers.tdcivf
     assert (t.mbar, t.gamma) == (0.1, 50.0)
-    assert t.gains == (1.0, 20.0, 100.0)  # omega_d = 10, zeta = 1 -> K_V = 20, K_P = 100 (eq. 43)
+    assert impedance_gains(t, 1) == (1.0, 20.0, 100.0)  # omega_d = 10, zeta = 1 -> K_V = 20, K_P = 100 (eq. 43)
     assert s4.trajectory.points == (0.0, 0.1, -0.1, 0.1, -0.1, 0.1, -0.1, 0.0, 0.0)
     assert s4.trajectory.segment_duration * 8 == 6.0
 
