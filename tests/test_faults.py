@@ -69,7 +69,9 @@ def test_drive_killed_mid_run(tmp_path: Path) -> None:
 
 
 def _external_drive(tmp_path: Path, extra: str, body: str) -> subprocess.CompletedProcess[str]:
-    script = (f"{sys.executable} -m firmware_sim --bus {UDP} --plant {S4} --mode realtime {extra} "
+    # the drive runs in the controller's mode (lockstep): a realtime drive under a lockstep controller
+    # integrates wall time between commands the controller thinks are 1 ms apart -- not a loop at all
+    script = (f"{sys.executable} -m firmware_sim --bus {UDP} --plant {S4} --mode lockstep {extra} "
               f"2> {tmp_path}/drive.err & D=$!; sleep 0.3; {body}; kill -TERM $D; wait $D; exit 0")
     return subprocess.run(isolated_command(["sh", "-c", script]), cwd=ROOT, capture_output=True, text=True, timeout=120)
 
@@ -90,8 +92,9 @@ def test_controller_killed_mid_run_watchdog_then_reset_and_new_run(tmp_path: Pat
     frames = json.loads((tmp_path / "frames.json").read_text())
     fault_at = next(t for t, fid, data in frames if fid == 0x081)
     last_cmd = max(t for t, fid, data in frames if fid == 0x201 and t < fault_at)
-    # default watchdog: 100 periods = 100 ms; it must not fire early, and fires within a wide margin
-    assert 0.095 <= fault_at - last_cmd <= 0.6, fault_at - last_cmd
+    # lockstep watchdog: max(100 periods, 0.5 s) = 0.5 s; it must not fire early, and fires within a
+    # wide margin (a loaded machine delays any process by tens of milliseconds)
+    assert 0.49 <= fault_at - last_cmd <= 1.5, fault_at - last_cmd
 
 
 def test_lost_replies_are_held_and_counted(tmp_path: Path) -> None:
