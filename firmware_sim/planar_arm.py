@@ -46,6 +46,8 @@ import numpy as np
 from tdc_hil.config import ForceProfileConfig, Planar2Config
 from tdc_hil.kinematics import forward, jacobian
 
+from .plant import substeps
+
 STICKING_BAND = 1e-6  # rad/s, as firmware_sim.friction.Friction.sticking_band
 
 
@@ -180,8 +182,7 @@ class Planar2Arm:
         """
         if duration <= 0.0:
             return
-        n = max(1, math.ceil(duration / self.substep - 1e-9))
-        h = duration / n
+        n, h = substeps(duration, self.substep)
         if brake:
             self.velocity = np.zeros(2)
             self.acceleration = np.zeros(2)

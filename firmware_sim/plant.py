@@ -38,6 +38,13 @@ def push_force(push: PushConfig | None, t: float) -> float:
     return push.amplitude * math.sin(math.pi * dt / push.duration)  # half_sine
 
 
+def substeps(duration: float, substep: float) -> tuple[int, float]:
+    """How a ``duration`` splits into equal integration substeps of at most ``substep`` seconds
+    (the 1e-9 keeps 1 ms at 10 kHz from rounding up to 11 substeps)."""
+    n = max(1, math.ceil(duration / substep - 1e-9))
+    return n, duration / n
+
+
 class FrictionArm:
     """State (position, velocity, time) and the dynamics of the single link."""
 
@@ -86,8 +93,7 @@ class FrictionArm:
         """
         if duration <= 0.0:
             return
-        n = max(1, math.ceil(duration / self.substep - 1e-9))
-        h = duration / n
+        n, h = substeps(duration, self.substep)
         if brake:
             self.velocity = 0.0
             self.acceleration = 0.0

@@ -34,7 +34,7 @@ from typing import Any
 
 import can
 
-from .errors import UserError
+from .errors import UserError, output_file
 from .logfile import read_log
 
 EXPORT_FORMATS = ("asc", "blf", "log", "csv")
@@ -91,12 +91,7 @@ def export_frames(log_path: str, fmt: str, out_path: str, direction: str = "both
     f = _check_format(fmt)
     if direction not in DIRECTIONS:
         raise UserError(f"unknown direction {direction!r} (known: {', '.join(DIRECTIONS)})")
-    out = Path(out_path)
-    parent = out.parent if str(out.parent) else Path(".")
-    if not parent.is_dir():
-        raise UserError(f"{out_path}: directory {parent} does not exist")
-    if out.is_dir():
-        raise UserError(f"{out_path}: is a directory, not a file name")
+    out = output_file(out_path)
     log = read_log(log_path, frames=True)
     frames = [fr for fr in log.frames if direction == "both" or fr["direction"] == direction]
     frames.sort(key=lambda fr: fr["ts_ns"])  # stable: ties keep the log's order

@@ -10,14 +10,13 @@ in the paper's order).
 from __future__ import annotations
 
 import math
-import os
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from .errors import LogFileError, UserError
+from .errors import LogFileError, UserError, output_file
 from .logfile import RunLog, read_log
 from .report_text import table
 from .stats import error_metrics, error_unit, percentiles_us, tracking
@@ -149,14 +148,7 @@ def plot_compare(paths: list[str], out_png: str) -> Any:
     Returns the matplotlib :class:`~matplotlib.figure.Figure` (already closed in pyplot, so it holds
     no window or memory in pyplot's registry; its axes can still be inspected).
     """
-    out = Path(out_png)
-    parent = out.parent if str(out.parent) else Path(".")
-    if not parent.is_dir():
-        raise UserError(f"{out_png}: directory {parent} does not exist")
-    if out.is_dir():
-        raise UserError(f"{out_png}: is a directory, not a file name")
-    if not os.access(parent, os.W_OK):
-        raise UserError(f"{out_png}: directory {parent} is not writable")
+    out = output_file(out_png)
     logs = _read(paths)
 
     import matplotlib

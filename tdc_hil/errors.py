@@ -8,6 +8,9 @@ Faults on the bench while a run is going (the drive stops answering, a NaN torqu
 
 from __future__ import annotations
 
+import os
+from pathlib import Path
+
 
 class TdcHilError(Exception):
     """Base of every error tdc-hil raises on purpose."""
@@ -47,3 +50,17 @@ class Interrupted(TdcHilError):
     def __init__(self, signame: str) -> None:
         super().__init__(f"interrupted by {signame}")
         self.signame = signame
+
+
+def output_file(path: str) -> Path:
+    """``path`` as a file we may write: its directory exists and is writable, and it is not a directory
+    itself; otherwise a one-line :class:`UserError`."""
+    out = Path(path)
+    parent = out.parent if str(out.parent) else Path(".")
+    if not parent.is_dir():
+        raise UserError(f"{path}: directory {parent} does not exist")
+    if out.is_dir():
+        raise UserError(f"{path}: is a directory, not a file name")
+    if not os.access(parent, os.W_OK):
+        raise UserError(f"{path}: directory {parent} is not writable")
+    return out

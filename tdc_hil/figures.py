@@ -34,6 +34,13 @@ def _finish(ax: Any) -> None:
     ax.legend(loc="best", fontsize="small")
 
 
+def _finish_time(*axes: Any) -> None:
+    """Axes whose x is time: the label, the grid and the legend."""
+    for ax in axes:
+        ax.set_xlabel("time [s]")
+        _finish(ax)
+
+
 def _col(case: Any, name: str) -> np.ndarray:
     return case.log.column(name) if case.log.has(name) else np.full(case.log.ticks.shape[0], np.nan)
 
@@ -94,9 +101,7 @@ def ivf_figure(cases: Sequence[Any], title: str) -> Figure:
         ax_ivf.set_title(f"({letters[(2 * i + 1) % 26]}) ideal velocity feedback torque, {c.label}", fontsize="medium")
         if i:
             ax_ivf.sharey(axes[0][1])  # the same scale: the IVF's idleness without Coulomb friction shows
-        for ax in (ax_inj, ax_ivf):
-            ax.set_xlabel("time [s]")
-            _finish(ax)
+        _finish_time(ax_inj, ax_ivf)
     fig.suptitle(title)
     return fig
 
@@ -118,9 +123,7 @@ def trajectory_figure(cases: Sequence[Any], title: str) -> Figure:
     ax_err.set_ylabel(r"tracking error $\theta_d - \theta$ [rad]")
     ax_pos.set_title("(a) desired trajectory and measured position")
     ax_err.set_title("(b) comparison of tracking performance")
-    for ax in (ax_pos, ax_err):
-        ax.set_xlabel("time [s]")
-        _finish(ax)
+    _finish_time(ax_pos, ax_err)
     fig.suptitle(title)
     return fig
 
@@ -161,9 +164,7 @@ def contact_figure(cases: Sequence[Any], title: str) -> Figure:
         ax_tau.set_title(f"({letters[(cols + j) % 26]}) interaction torque{where}", fontsize="medium")
         ax_pos.set_ylabel(r"position $\theta$ [rad]")
         ax_tau.set_ylabel(r"interaction torque $\tau_s$ [Nm]")
-        for ax in (ax_pos, ax_tau):
-            ax.set_xlabel("time [s]")
-            _finish(ax)
+        _finish_time(ax_pos, ax_tau)
     fig.suptitle(title)
     return fig
 
@@ -184,9 +185,7 @@ def cooperation_figure(cases: Sequence[Any], title: str) -> Figure:
         ax_f.set_ylabel("interaction force [N]")
         ax_pos.set_title(f"({'ab'[j % 2]}) {law_label(c.controller)}: position", fontsize="medium")
         ax_f.set_title(f"{law_label(c.controller)}: force", fontsize="medium")
-        for ax in (ax_pos, ax_f):
-            ax.set_xlabel("time [s]")
-            _finish(ax)
+        _finish_time(ax_pos, ax_f)
     fig.suptitle(title)
     return fig
 
