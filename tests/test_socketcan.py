@@ -26,6 +26,8 @@ _reason = socketcan_skip_reason(CAN_CHANNEL)
 pytestmark = [pytest.mark.socketcan, pytest.mark.skipif(_reason is not None, reason=_reason or "")]
 codec = Codec()
 SHORT = ["--set", "experiment.duration=1.0"]
+# Python starts 15-20x slower inside the VM: a spawned drive may need far more than the 10 s default
+SLOW_START = ["--set", "runtime.handshake_timeout=180"]
 
 
 def test_every_frame_type_through_af_can_and_back() -> None:
@@ -57,7 +59,7 @@ def test_every_frame_type_through_af_can_and_back() -> None:
 def test_lockstep_over_vcan0_equals_the_embedded_run() -> None:
     ref = cli_json("run", "-e", str(S4), "-c", "tdcivf", "--no-log", *SHORT)["runs"][0]
     got = cli_json("run", "-e", str(S4), "-c", "tdcivf", "--bus", CAN_CHANNEL, "--mode", "lockstep", "--no-log",
-                   *SHORT, timeout=600)["runs"][0]
+                   *SHORT, *SLOW_START, timeout=600)["runs"][0]
     assert got["bus"] == CAN_CHANNEL and got["ticks"] == ref["ticks"] == 1000
     for key in ("max_abs_error_rad", "mean_abs_error_rad", "rms_error_rad"):
         assert abs(got[key] - ref[key]) <= 1e-9, key
