@@ -17,6 +17,7 @@ import time
 from pathlib import Path
 
 import pytest
+import yaml
 from conftest import CAN_CHANNEL, ROOT, S4, cli_json, socketcan_skip_reason
 
 from tdc_hil.bus import open_bus, parse_bus_spec
@@ -26,6 +27,7 @@ _reason = socketcan_skip_reason(CAN_CHANNEL)
 pytestmark = [pytest.mark.socketcan, pytest.mark.skipif(_reason is not None, reason=_reason or "")]
 codec = Codec()
 SHORT = ["--set", "experiment.duration=1.0"]
+PAPER_ARM = ROOT / "configs" / "plants" / "paper_arm.yaml"
 # Python starts 15-20x slower inside the VM: a spawned drive may need far more than the 10 s default
 SLOW_START = ["--set", "runtime.handshake_timeout=180"]
 
@@ -65,8 +67,19 @@ def test_lockstep_over_vcan0_equals_the_embedded_run() -> None:
         assert abs(got[key] - ref[key]) <= 1e-9, key
 
 
+# The watchdog for this test: 2 s, not the plant's 100 ms. In the VM (TCG, 15-20x slower) the test's own
+# Python between one reply and the next command once took longer than 100 ms, and the drive rightly
+# tripped while the test was still "sending". What is checked is the behaviour, not the timeout's size.
+WATCHDOG_PERIODS = 2000
+
+
 def test_the_watchdog_takes_torque_off_when_commands_stop(tmp_path: Path) -> None:
-    drive = subprocess.Popen([sys.executable, "-m", "firmware_sim", "--bus", CAN_CHANNEL, "--plant", str(S4),
+    plant = yaml.safe_load(PAPER_ARM.read_text())
+    plant["drive"]["watchdog_periods"] = WATCHDOG_PERIODS
+    plant_file = tmp_path / "arm_slow_watchdog.yaml"
+    plant_file.write_text(yaml.safe_dump(plant))
+    timeout = WATCHDOG_PERIODS / plant["rate_hz"]
+    drive = subprocess.Popen([sys.executable, "-m", "firmware_sim", "--bus", CAN_CHANNEL, "--plant", str(plant_file),
                               "--mode", "realtime"], cwd=ROOT, stderr=subprocess.PIPE, text=True)
     try:
         with open_bus(parse_bus_spec(CAN_CHANNEL)) as port:
@@ -96,7 +109,7 @@ def test_the_watchdog_takes_torque_off_when_commands_stop(tmp_path: Path) -> Non
             assert isinstance(fault, DriveFault) and fault.code == FaultCode.WATCHDOG
             assert fault.state == DriveState.FAULT
             waited = time.monotonic() - stopped
-            assert waited >= 0.09  # not before its timeout (100 periods = 100 ms)
+            assert waited >= 0.5 * timeout  # not before its timeout (less the reply's way back, widely)
             port.send(*codec.torque_command(1, 6, 50.0, Control.ENABLE))  # no reset: stays off
             while True:
                 frame = port.recv(10.0)
