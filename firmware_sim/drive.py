@@ -351,9 +351,12 @@ class DriveNode:
         if self.state is DriveState.FAULT:
             self._send_fault()
         uptime = int((self.clock() - self.started) * 1000)
+        lockstep = self.mode == "lockstep"
         for node in self.nodes:
-            self.send(*self.codec.heartbeat(node, int(self.state), NodeKind.DRIVE, self.heartbeat_counter, uptime))
-        self.send(*self.codec.heartbeat(self.sensor_node, 1, NodeKind.FT_SENSOR, self.heartbeat_counter, uptime))
+            self.send(*self.codec.heartbeat(node, int(self.state), NodeKind.DRIVE, self.heartbeat_counter, uptime,
+                                            lockstep))
+        self.send(*self.codec.heartbeat(self.sensor_node, 1, NodeKind.FT_SENSOR, self.heartbeat_counter, uptime,
+                                        lockstep))
         self.heartbeat_counter = (self.heartbeat_counter + 1) & 0xFF
 
     def shutdown(self) -> None:

@@ -15,7 +15,7 @@ ENCODER     0x180 + node      drive -> ctl position i32 [counts], seq u16 (echo)
 TORQUE_CMD  0x200 + node      ctl -> drive torque i32 [1e-5 Nm], seq u16, control u8, crc8
 FT_FORCE    0x280 + node      F/T -> ctl   fx, fy, fz i16 [0.02 N], seq u16 (echo)
 FT_TORQUE   0x300 + node      F/T -> ctl   mx, my, mz i16 [0.001 Nm], seq u16 (echo)
-HEARTBEAT   0x700 + node      node -> *    state u8, kind u8, version u8, counter u8, uptime u32 [ms]
+HEARTBEAT   0x700 + node      node -> *    state u8 (+0x80 lockstep), kind u8, version u8, counter u8, uptime u32 [ms]
 ========== ================= ============ ==============================================================
 
 Resolution and range of every scaled field:
@@ -27,6 +27,10 @@ Resolution and range of every scaled field:
   the JR3/ATI two-frame layout of three int16 plus a counter).
 * seq: the controller's 16-bit command counter; every reply echoes the command it answers, so the
   controller can tell fresh, stale, duplicated and out-of-order replies apart.
+* heartbeat state: bits 0-1 the DriveState (a sensor: 1 when measuring), bit 7 set when the node's
+  physics runs on the lockstep clock (one period per command) instead of wall time. A controller
+  refuses a drive whose clock is not its own: a realtime drive under a lockstep controller integrates
+  wall time between commands the law believes are one period apart (protocol version 2 added it).
 * crc8: CRC-8/SAE-J1850 over the id (2 bytes, little-endian) and payload bytes 0-6; a command or
   encoder frame copied to another node's id, or corrupted, fails it.
 
@@ -44,7 +48,7 @@ from typing import NamedTuple
 
 from .errors import CodecError
 
-PROTOCOL_VERSION = 1
+PROTOCOL_VERSION = 2  # 2: the heartbeat's lockstep bit
 DLC = 8
 
 
@@ -90,6 +94,7 @@ class Status(enum.IntFlag):
 
 
 STATE_MASK = 0x03
+HEARTBEAT_LOCKSTEP = 0x80  # heartbeat state byte: the node runs the lockstep clock
 # plain ints for the hot paths (IntFlag arithmetic costs microseconds per operation)
 ENABLE = int(Control.ENABLE)
 FAULT_RESET = int(Control.FAULT_RESET)
@@ -198,7 +203,7 @@ LAYOUTS: dict[Function, Layout] = {
         Signal("seq", "H", doc="seq of the command this answers"),
     ), "FT_SENSOR", "Moments at the sensor origin."),
     Function.HEARTBEAT: Layout(Function.HEARTBEAT, "HEARTBEAT", (
-        Signal("state", "B", doc="DriveState (sensors: 1 when measuring)"),
+        Signal("state", "B", doc="bits 0-1 DriveState (sensors: 1 when measuring), 0x80 lockstep clock"),
         Signal("kind", "B", doc="NodeKind: 1 drive, 2 F/T sensor"),
         Signal("version", "B", doc="protocol version"),
         Signal("counter", "B", doc="wraps at 256"),
@@ -292,6 +297,7 @@ class Heartbeat(NamedTuple):
     version: int
     counter: int
     uptime_ms: int
+    lockstep: bool = False  # the node's physics advances one period per command, not with wall time
 
 
 Decoded = TorqueCommand | Encoder | FtForce | FtTorque | DriveFault | Heartbeat
@@ -352,9 +358,11 @@ class Codec:
         detail = max(INT16[0], min(INT16[1], int(detail)))
         return int(Function.FAULT) + node, _S_FAULT.pack(code, state, flags, seq & 0xFFFF, detail)
 
-    def heartbeat(self, node: int, state: int, kind: int, counter: int, uptime_ms: int) -> tuple[int, bytes]:
+    def heartbeat(self, node: int, state: int, kind: int, counter: int, uptime_ms: int,
+                  lockstep: bool = False) -> tuple[int, bytes]:
         return int(Function.HEARTBEAT) + node, _S_HEARTBEAT.pack(
-            state, kind, PROTOCOL_VERSION, counter & 0xFF, uptime_ms & 0xFFFFFFFF)
+            (state & STATE_MASK) | (HEARTBEAT_LOCKSTEP if lockstep else 0), kind, PROTOCOL_VERSION,
+            counter & 0xFF, uptime_ms & 0xFFFFFFFF)
 
     # -- conversions -----------------------------------------------------------------------
     def counts(self, position: float) -> int:
@@ -400,7 +408,9 @@ class Codec:
         state, kind, version, counter, uptime = _S_HEARTBEAT.unpack(data)
         if version != PROTOCOL_VERSION:
             raise CodecError(f"HEARTBEAT 0x{arbitration_id:03X}: protocol version {version}, expected {PROTOCOL_VERSION}")
-        return Heartbeat(node, state, kind, version, counter, uptime)
+        if state & ~(STATE_MASK | HEARTBEAT_LOCKSTEP) or state & STATE_MASK > _STATE_MAX:
+            raise CodecError(f"HEARTBEAT 0x{arbitration_id:03X}: bad state byte 0x{state:02X}")
+        return Heartbeat(node, state & STATE_MASK, kind, version, counter, uptime, bool(state & HEARTBEAT_LOCKSTEP))
 
 
 def _sat(value: float, scale: Scale, name: str) -> int:

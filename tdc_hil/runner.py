@@ -33,7 +33,7 @@ from .busload import frame_bits
 from .config import Experiment
 from .controllers import ControlLaw, Measurement
 from .controllers.base import all_finite
-from .errors import BenchFault, CodecError
+from .errors import BenchFault, CodecError, UserError
 from .frames import (
     ENABLE,
     SATURATED,
@@ -187,6 +187,7 @@ class ControllerNode:
         self.drive_state: int | None = None
         self.drive_fault: DriveFault | None = None
         self.last_heartbeat: float | None = None
+        self.drive_lockstep: bool | None = None  # the drive's clock, from its heartbeat
         self.notes: list[str] = []
         # reply bookkeeping for the command in flight
         self._want_seq = -1
@@ -242,6 +243,7 @@ class ControllerNode:
             if value.node == self.nodes[-1]:
                 self.last_heartbeat = time.monotonic()
                 self.drive_state = value.state
+                self.drive_lockstep = value.lockstep
             self.counters.add("heartbeats")
             return
         if function is Function.FAULT:
@@ -340,6 +342,14 @@ class ControllerNode:
             frame = self._recv(0.05)
             if frame is not None:
                 self._sort(frame[0], frame[1])
+        drive_mode = "lockstep" if self.drive_lockstep else "realtime"
+        if drive_mode != self.mode:
+            # a realtime drive under a lockstep controller integrates wall time between commands the
+            # law takes for one period apart (an unstable loop); a lockstep drive under a realtime
+            # controller freezes time whenever a command is late. Refused before any torque.
+            raise UserError(f"drive node {self.node} on {self.port.spec} runs the {drive_mode} clock but this "
+                            f"run is {self.mode}: start the drive with --mode {self.mode} (or run with "
+                            f"--mode {drive_mode})")
         control = Control.ENABLE
         if self.drive_state == DriveState.FAULT or self.drive_fault is not None:
             code = FaultCode(self.drive_fault.code).name if self.drive_fault else "unknown"

@@ -101,6 +101,11 @@ def run_experiment(exp: Experiment, controllers: tuple[str, ...], spec: BusSpec,
                 s.metadata("fault", {"cause": exc.cause, "message": str(exc)})
                 s.close()
             return results, notes, (exc.cause, str(exc))
+        except UserError as exc:  # the bench refused the run (a mismatched external drive): no torque was sent
+            for s in sinks:
+                s.metadata("fault", {"cause": "refused", "message": str(exc)})
+                s.close()
+            raise
         fault = result.fault
         for s in sinks:
             if fault is not None:

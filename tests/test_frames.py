@@ -47,7 +47,9 @@ GOLDEN = [
     (lambda: codec.ft_force(16, 9, 1.0, -2.5, 655.34), 0x290, "320083ffff7f0900", FtForce(16, 9, 1.0, -2.5, 655.34)),
     (lambda: codec.ft_torque(16, 9, 0.001, -0.002, 0.0), 0x310, "0100feff00000900", FtTorque(16, 9, 0.001, -0.002, 0.0)),
     (lambda: codec.fault(1, 2, 2, 8, 300, -1234), 0x081, "020002082c012efb", DriveFault(1, 2, 2, 8, 300, -1234)),
-    (lambda: codec.heartbeat(1, 1, 1, 255, 123456), 0x701, "010101ff40e20100", Heartbeat(1, 1, 1, 1, 255, 123456)),
+    (lambda: codec.heartbeat(1, 1, 1, 255, 123456), 0x701, "010102ff40e20100", Heartbeat(1, 1, 1, 2, 255, 123456)),
+    (lambda: codec.heartbeat(1, 2, 1, 3, 65, lockstep=True), 0x701, "8201020341000000",
+     Heartbeat(1, 2, 1, 2, 3, 65, True)),
 ]
 
 
@@ -87,6 +89,8 @@ def test_position_scaling_and_range() -> None:
     (0x7FF, bytes(8), "not in the frame map"),
     (0x181, bytes.fromhex("40e20100070003") + bytes([crc8(b"\x81\x01" + bytes.fromhex("40e20100070003"))]), "bad state"),
     (0x701, bytes.fromhex("0101090040e20100"), "protocol version"),
+    (0x701, bytes.fromhex("0501020040e20100"), "bad state byte"),      # an unknown heartbeat bit
+    (0x701, bytes.fromhex("8301020040e20100"), "bad state byte"),      # state 3 does not exist
 ])
 def test_decoder_rejects(fid: int, data: bytes, message: str) -> None:
     with pytest.raises(CodecError, match=message):

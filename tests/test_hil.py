@@ -12,7 +12,7 @@ from __future__ import annotations
 import os
 
 import pytest
-from conftest import IN_VM, S4, cli, cli_json
+from conftest import IN_VM, S4, assert_one_line_error, cli, cli_json
 
 UDP = "udp_multicast:239.74.163.2"
 SHORT = ["--set", "experiment.duration=1.5"]
@@ -84,6 +84,32 @@ def test_external_drive_on_the_bus(tmp_path) -> None:  # type: ignore[no-untyped
     run = json.loads(proc.stdout)["runs"][0]
     assert run["ticks"] == 1500 and run["drive_pid"] is None
     assert "firmware_sim: node 1 stopped" in proc.stderr
+
+
+def test_an_external_drive_on_the_other_clock_is_refused_before_any_torque(tmp_path) -> None:  # type: ignore[no-untyped-def]
+    """A realtime drive under a lockstep controller (and the reverse) is not a loop: the heartbeat's
+    lockstep bit tells, and the controller refuses with one line, exit 2, before enabling the drive."""
+    import subprocess
+    import sys
+
+    from conftest import ROOT
+
+    from tdc_hil.logfile import read_log
+    from tdc_hil.netns import isolated_command
+
+    for drive_mode, run_mode in (("realtime", "lockstep"), ("lockstep", "realtime")):
+        out = tmp_path / run_mode
+        script = (f"{sys.executable} -m firmware_sim --bus {UDP} --plant {S4} --mode {drive_mode} 2>/dev/null & "
+                  f"DRIVE=$!; {sys.executable} -m tdc_hil run -e {S4} -c pid --bus {UDP} --mode {run_mode} "
+                  f"--drive external --out {out} {' '.join(SHORT)}; S=$?; kill $DRIVE; wait $DRIVE; exit $S")
+        proc = subprocess.run(isolated_command(["sh", "-c", script]), capture_output=True, text=True, cwd=ROOT,
+                              timeout=120)
+        line = assert_one_line_error(proc)
+        assert f"runs the {drive_mode} clock but this run is {run_mode}" in line and f"--mode {run_mode}" in line
+        (log,) = out.glob("*.mcap")
+        data = read_log(str(log))
+        assert data.metadata["fault"]["cause"] == "refused"
+        assert not [f for f in data.frames if f["direction"] == "tx" and f["id"] == 0x201]  # not one command
 
 
 def test_no_drive_on_the_bus_is_a_clean_fault() -> None:

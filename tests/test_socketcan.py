@@ -28,8 +28,12 @@ pytestmark = [pytest.mark.socketcan, pytest.mark.skipif(_reason is not None, rea
 codec = Codec()
 SHORT = ["--set", "experiment.duration=1.0"]
 PAPER_ARM = ROOT / "configs" / "plants" / "paper_arm.yaml"
-# Python starts 15-20x slower inside the VM: a spawned drive may need far more than the 10 s default
-SLOW_START = ["--set", "runtime.handshake_timeout=180"]
+# Python runs 15-20x slower inside the VM, and the host deschedules the VM's vCPUs for up to a few
+# hundred ms: a spawned drive may need far more than the 10 s default to start, and a lockstep reply
+# more than the 0.25 s default (a reply counted lost would be held, and the run would no longer equal
+# the embedded one). Lockstep timing is not what these tests check, so its limits are wide here.
+SLOW_START = ["--set", "runtime.handshake_timeout=180", "--set", "runtime.lockstep_timeout=30",
+              "--set", "drive.watchdog_periods=30000"]
 
 
 def test_every_frame_type_through_af_can_and_back() -> None:
