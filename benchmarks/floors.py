@@ -5,7 +5,11 @@
 * ``c_deadline_loop``: the same wait written in C (clock_nanosleep, SCHED_FIFO): the machine's floor;
 * ``echo``: a bare python-can echo between two processes on the same transport and with the same
   frame count per tick as the bench (one frame out, three back), nothing else. python-can is used
-  directly here on purpose: the floor is python-can itself.
+  directly here on purpose: the floor is python-can itself. Like the bench, the client takes only
+  the replies that echo the tick's sequence number: a reply that comes after its tick's timeout is
+  late, not the next tick's answer (an earlier version counted any three frames, and one late reply
+  then shifted every later tick onto its predecessor's replies, which made the floor look faster
+  than the wire).
 """
 
 from __future__ import annotations
@@ -66,7 +70,8 @@ def _open(interface: str, channel: str):  # type: ignore[no-untyped-def]
 
 
 def echo_server(interface: str, channel: str, seconds: float, priority: int = 40) -> None:
-    """Answer each frame with id 0x201 by three frames (like the drive), for ``seconds``."""
+    """Answer each frame with id 0x201 by three frames (like the drive) that echo its bytes 4-5 (the
+    seq of a TORQUE_CMD), for ``seconds``."""
     import can
 
     rt.setup_realtime(priority, None)
@@ -77,7 +82,9 @@ def echo_server(interface: str, channel: str, seconds: float, priority: int = 40
         while time.monotonic() < end:
             msg = bus.recv(0.1)
             if msg is not None and msg.arbitration_id == 0x201:
+                seq = bytes(msg.data[4:6])
                 for r in replies:
+                    r.data[4:6] = seq
                     bus.send(r)
     finally:
         bus.shutdown()
@@ -85,7 +92,8 @@ def echo_server(interface: str, channel: str, seconds: float, priority: int = 40
 
 def echo_client(interface: str, channel: str, seconds: float, period: float = 1e-3, spin: float = 2e-4,
                 timeout: float = 8e-4, priority: int = 50) -> dict[str, Any]:
-    """1 kHz: at each deadline send one frame and wait for the three replies; lateness and rtt."""
+    """1 kHz: at each deadline send one frame and wait for its three replies (matched by seq);
+    lateness, rtt, lost and late replies."""
     import can
 
     rt.setup_realtime(priority, None)
@@ -93,7 +101,7 @@ def echo_client(interface: str, channel: str, seconds: float, period: float = 1e
     cmd = can.Message(arbitration_id=0x201, data=bytes(8), is_extended_id=False)
     n = int(seconds / period)
     lateness, rtt = [0.0] * n, [float("nan")] * n
-    lost = 0
+    lost = late = 0
     clock = rt.DeadlineClock(period, spin)
     try:
         with rt.gc_held():
@@ -114,6 +122,9 @@ def echo_client(interface: str, channel: str, seconds: float, period: float = 1e
             for k in range(n):
                 d = clock.deadline(k)
                 lateness[k] = clock.wait_until(d) - d
+                seq = (k + 1) & 0xFFFF
+                cmd.data[4:6] = seq.to_bytes(2, "little")
+                want = bytes(cmd.data[4:6])
                 sent = time.perf_counter()
                 bus.send(cmd)
                 got = 0
@@ -124,14 +135,18 @@ def echo_client(interface: str, channel: str, seconds: float, period: float = 1e
                         break
                     m = bus.recv(left)
                     if m is not None and m.arbitration_id != 0x201:
-                        got += 1
+                        if bytes(m.data[4:6]) == want:
+                            got += 1
+                        else:
+                            late += 1
                 if got == REPLIES:
                     rtt[k] = time.perf_counter() - sent
                 else:
                     lost += 1
     finally:
         bus.shutdown()
-    return {"ticks": n, "lateness_us": percentiles_us(lateness), "rtt_us": percentiles_us(rtt), "lost_replies": lost}
+    return {"ticks": n, "lateness_us": percentiles_us(lateness), "rtt_us": percentiles_us(rtt), "lost_replies": lost,
+            "late_reply_frames": late}
 
 
 def echo(interface: str, channel: str, seconds: float) -> dict[str, Any]:

@@ -165,11 +165,18 @@ def _run(exp: Experiment, law, port: BusPort, mode: Mode, pump, handle: DriveHan
         notes.extend(rt.setup_realtime(exp.runtime.realtime_priority, exp.runtime.cpu))
     other = handle.pid if handle.pid not in (None, os.getpid()) else None
     logger = getattr(sink, "proc", None)
-    before = [procfs.cpu_seconds(p) if p else None for p in (other, logger.pid if logger else None)]
-    cpu0 = time.process_time()
-    rows, fault = node.run()
-    cpu = time.process_time() - cpu0
-    after = [procfs.cpu_seconds(p) if p else None for p in (other, logger.pid if logger else None)]
+    pids = (other, logger.pid if logger else None)
+    before: list[float | None] = [None, None]
+    cpu0 = 0.0
+
+    def started() -> None:  # from the first tick: the drive's start-up and the handshake are not ticks
+        nonlocal before, cpu0
+        before = [procfs.cpu_seconds(p) if p else None for p in pids]
+        cpu0 = time.process_time()
+
+    rows, fault = node.run(started)
+    cpu = time.process_time() - cpu0 if cpu0 else 0.0
+    after = [procfs.cpu_seconds(p) if p else None for p in pids]
     notes.extend(node.notes)
     result = node.summarise(rows, fault, handle.pid, bus)
     ticks = max(result.ticks, 1)

@@ -388,9 +388,10 @@ class ControllerNode:
         except Exception as exc:  # noqa: BLE001 - the run is ending; say it and go on
             self.notes.append(f"disable command not confirmed: {exc}")
 
-    def run(self) -> tuple[dict[str, np.ndarray], str | None]:
+    def run(self, on_started: Callable[[], None] | None = None) -> tuple[dict[str, np.ndarray], str | None]:
         """Handshake, the ticks, disable. Returns ({error, lateness, rtt} per tick, fault cause or None);
-        every tick's full row went to the sink."""
+        every tick's full row went to the sink. ``on_started`` runs once the drive is enabled, just
+        before the first tick (where per-tick CPU figures start counting)."""
         exp, law = self.exp, self.law
         n = exp.ticks
         # what the summary needs, compactly (8 bytes a value); the full tick rows go to the sink (MCAP)
@@ -408,6 +409,8 @@ class ControllerNode:
         sink = self.sink
         with rt.gc_held():
             self.handshake()
+            if on_started is not None:
+                on_started()
             law.reset()
             position = self._positions()
             tau_s = self._interaction()
