@@ -6,7 +6,9 @@ Bus specs (``--bus``):
 * ``INTERFACE:CHANNEL`` -- any python-can interface: ``virtual:bench``, ``udp_multicast:239.74.163.2``,
   ``pcan:PCAN_USBBUS1``, ``socketcan:vcan0``; python-can's usual configuration (``~/can.ini``,
   ``CAN_*`` environment variables) supplies the rest (bitrate...);
-* no spec -- the embedded bench: the drive runs in-process on python-can's ``virtual`` bus.
+* no spec -- the embedded bench: the drive runs in-process, on an in-process link
+  (:class:`EmbeddedPort`: the one bus here that is not python-can, because it is the lockstep hot
+  path; see there).
 
 :class:`BusPort` is what the controller and the drive hold: ``send(id, data)`` and
 ``recv(timeout) -> (id, data, timestamp) | None``. Every frame sent or received is handed to the
@@ -19,7 +21,9 @@ from __future__ import annotations
 import contextlib
 import itertools
 import os
+import queue
 import re
+import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -94,78 +98,18 @@ def namespace_is_isolated() -> bool:
 
 
 _embedded_counter = itertools.count()
-_embedded_class: type[can.BusABC] | None = None
-
-
-def _embedded_bus_class() -> type[can.BusABC]:
-    """python-can's virtual bus, minus a deepcopy and a locking queue per frame.
-
-    The embedded bench sends about four frames per tick; python-can's ``VirtualBus.send`` deep-copies
-    every message for every receiver and hands it over through a ``queue.Queue``, which together cost
-    about 30 % of a lockstep tick (cProfile of a 6000-tick run). This subclass keeps the virtual bus
-    (its channel registry, receive path and semantics) but gives each receiver a fresh ``Message``
-    built from the sent one and uses ``queue.SimpleQueue``. Only BusPort sends on it, and BusPort never
-    touches a message after sending it, so the first receiver is handed the sent message itself.
-    """
-    global _embedded_class
-    if _embedded_class is not None:
-        return _embedded_class
-    import queue
-
-    from can.interfaces.virtual import VirtualBus, channels_lock
-
-    class EmbeddedVirtualBus(VirtualBus):  # type: ignore[misc]
-        def __init__(self, channel: str, **kwargs: Any) -> None:
-            super().__init__(channel=channel, **kwargs)
-            with channels_lock:
-                fast: queue.SimpleQueue[can.Message] = queue.SimpleQueue()
-                self.channel[self.channel.index(self.queue)] = fast
-                self.queue = fast  # type: ignore[assignment]
-
-        def send(self, msg: can.Message, timeout: float | None = None) -> None:
-            """Like VirtualBus.send; the sent message itself goes to the first receiver, copies to others."""
-            self._check_if_open()
-            ts = time.time()
-            first = True
-            for q in self.channel:
-                if q is self.queue and not self.receive_own_messages:
-                    continue
-                if first:
-                    out, first = msg, False
-                else:
-                    out = can.Message(arbitration_id=msg.arbitration_id, data=msg.data,
-                                      is_extended_id=msg.is_extended_id, is_remote_frame=msg.is_remote_frame,
-                                      is_error_frame=msg.is_error_frame, dlc=msg.dlc, check=False)
-                out.timestamp = ts
-                out.channel = self.channel_id
-                out.is_rx = q is not self.queue
-                q.put(out)
-
-        def recv(self, timeout: float | None = None) -> can.Message | None:
-            """The queue, without BusABC.recv's filter and logging layers (this bus has no filters)."""
-            self._check_if_open()
-            try:
-                if timeout == 0.0:
-                    if self.queue.empty():
-                        return None
-                    return self.queue.get_nowait()  # type: ignore[no-any-return]
-                return self.queue.get(True, timeout)  # type: ignore[no-any-return]
-            except queue.Empty:
-                return None
-
-    _embedded_class = EmbeddedVirtualBus
-    return _embedded_class
-
-
-def open_embedded(channel: str) -> BusPort:
-    """One end of the embedded bench's in-process bus (see :func:`_embedded_bus_class`)."""
-    raw = _embedded_bus_class()(channel)
-    return BusPort(raw, BusSpec("virtual", channel, ""))
 
 
 def embedded_channel() -> str:
     """A virtual channel name no other bench in this process uses."""
     return f"tdc-hil-embedded-{os.getpid()}-{next(_embedded_counter)}"
+
+
+def open_embedded(channel: str) -> BusPort:
+    """One end of the embedded bench's in-process bus ``channel`` (see :class:`EmbeddedPort`)."""
+    with _links_lock:
+        link = _links.setdefault(channel, [])
+    return EmbeddedPort(link, channel)
 
 
 def open_bus(spec: BusSpec, *, channel_override: str | None = None, receive_own: bool = False) -> BusPort:
@@ -299,3 +243,66 @@ class BusPort:
 
     def __exit__(self, *exc: object) -> None:
         self.close()
+
+
+_links: dict[str, list[queue.SimpleQueue[tuple[int, bytes, float]]]] = {}
+_links_lock = threading.Lock()
+
+
+class EmbeddedPort(BusPort):
+    """A port on an in-process bus: every frame one port sends reaches every other port of the channel.
+
+    Not python-can, on purpose: the embedded lockstep bench is the hot path (four frames a tick, at
+    about 20 000 ticks per second), and python-can's virtual bus built a ``Message`` per frame and per
+    receiver and went through ``BusABC``'s layers both ways: 35 % of a lockstep tick by cProfile
+    (``BusPort.send``/``recv`` and the bus below them). Frames travel here as the
+    ``(id, data, timestamp)`` tuples :meth:`BusPort.recv` returns, through ``queue.SimpleQueue``
+    (thread-safe: the realtime embedded bench runs its drive in a thread). Same semantics as the
+    virtual bus otherwise: the sender does not hear itself, every frame goes to the listeners.
+    """
+
+    def __init__(self, link: list[queue.SimpleQueue[tuple[int, bytes, float]]], channel: str) -> None:
+        super().__init__(None, BusSpec("virtual", channel, ""))  # type: ignore[arg-type]  # no python-can bus below
+        self._inbox: queue.SimpleQueue[tuple[int, bytes, float]] = queue.SimpleQueue()
+        self._link = link
+        with _links_lock:
+            link.append(self._inbox)
+
+    def send(self, arbitration_id: int, data: bytes) -> float:
+        if self.closed:
+            raise BusError(f"bus {self.spec}: send on a closed port")
+        ts = time.time()
+        frame = (arbitration_id, bytes(data), ts)
+        inbox = self._inbox
+        for q in self._link:
+            if q is not inbox:
+                q.put(frame)
+        for listener in self.listeners:
+            listener(ts, arbitration_id, frame[1], True)
+        return ts
+
+    def recv(self, timeout: float | None) -> tuple[int, bytes, float] | None:
+        try:
+            if timeout == 0.0:
+                frame = self._inbox.get_nowait()
+            else:
+                frame = self._inbox.get(True, timeout)
+        except queue.Empty:
+            return None
+        for listener in self.listeners:
+            listener(frame[2], frame[0], frame[1], False)
+        return frame
+
+    def fileno(self) -> int:
+        return -1
+
+    def close(self) -> None:
+        if not self.closed:
+            self.closed = True
+            with _links_lock:
+                if self._inbox in self._link:
+                    self._link.remove(self._inbox)
+                if not self._link:
+                    for name, link in list(_links.items()):
+                        if link is self._link:
+                            del _links[name]
