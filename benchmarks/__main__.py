@@ -79,16 +79,22 @@ def product(bus: str | None, law: str, seconds: float, logging: bool, out: str) 
     return keep
 
 
-def lockstep(bus: str | None, seconds: float) -> dict[str, Any]:
+def lockstep(bus: str | None, seconds: float, repeats: int = 3) -> dict[str, Any]:
+    """Lockstep throughput: the median of ``repeats`` runs (a shared host's noise moves single 10 s
+    runs by +-15 %: 17.0k-23.8k ticks/s in five runs in a row); every run is kept in ``runs``."""
     args = ["run", "-e", S4, "-c", "tdcivf", "--mode", "lockstep", "--no-log", "--set", f"experiment.duration={seconds}"]
     if bus:
         args += ["--bus", bus]
-    run = run_cli(args)
-    if "error" in run:
-        return run
-    t = run["timing"]
-    return {"ticks": run["ticks"], "ticks_per_s": t["rate_hz"], "realtime_factor": t["realtime_factor"],
-            "rtt_us": t["rtt_us"], "cpu_us_per_tick": t.get("cpu_us_per_tick")}
+    runs = []
+    for _ in range(repeats):
+        run = run_cli(args)
+        if "error" in run:
+            return run
+        t = run["timing"]
+        runs.append({"ticks": run["ticks"], "ticks_per_s": t["rate_hz"], "realtime_factor": t["realtime_factor"],
+                     "rtt_us": t["rtt_us"], "cpu_us_per_tick": t.get("cpu_us_per_tick")})
+    median = sorted(runs, key=lambda r: r["ticks_per_s"])[len(runs) // 2]
+    return {**median, "of": f"median of {len(runs)} runs", "runs": runs}
 
 
 def transport(name: str, bus: str | None, iface: tuple[str, str], quick: bool, tmp: str) -> dict[str, Any]:
@@ -269,13 +275,14 @@ def render(r: dict[str, Any]) -> str:
                              f"{tm['missed_deadlines']} | {tm['lost_replies']} | {_fmt(cpu.get('controller'))} / "
                              f"{_fmt(cpu.get('drive'))} / {_fmt(cpu.get('logger'))} |")
     lines.append("")
-    lines.append("| transport | lockstep ticks/s | x real time | ratios (product/floor): lateness p99, rtt p50, rtt p99 |")
+    lines.append("| transport | lockstep ticks/s (median; every run) | x real time | ratios (product/floor): lateness p99, rtt p50, rtt p99 |")
     lines.append("|---|---|---|---|")
     for name, t in r["transports"].items():
         if "lockstep" not in t:
             continue
         ls, ra = t["lockstep"], t.get("ratios", {})
-        lines.append(f"| {name} | {_fmt(ls.get('ticks_per_s'))} | {_fmt(ls.get('realtime_factor'))} | "
+        each = ", ".join(_fmt(x.get("ticks_per_s")) for x in ls.get("runs", []))
+        lines.append(f"| {name} | {_fmt(ls.get('ticks_per_s'))} ({each}) | {_fmt(ls.get('realtime_factor'))} | "
                      f"{_fmt(ra.get('lateness_p99_over_echo_floor'))}, {_fmt(ra.get('rtt_p50_over_echo_floor'))}, "
                      f"{_fmt(ra.get('rtt_p99_over_echo_floor'))} |")
     mi = r["micro"]

@@ -79,9 +79,10 @@ def main(argv: list[str] | None = None) -> int:
 
     signal.signal(signal.SIGTERM, stop)
     signal.signal(signal.SIGINT, stop)
-    if args.ready_file:
-        with open(args.ready_file, "w") as f:
+    if args.ready_file:  # atomically: whoever sees the file sees the pid
+        with open(args.ready_file + ".tmp", "w") as f:
             f.write(str(os.getpid()))
+        os.replace(args.ready_file + ".tmp", args.ready_file)
     node.heartbeat()
     keep: Callable[[], bool] = (lambda: parent_alive(parent)) if args.exit_with_parent else (lambda: True)
     try:

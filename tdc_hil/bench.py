@@ -54,6 +54,7 @@ def write_drive_file(exp: Experiment, directory: str) -> str:
 class DriveHandle:
     pid: int | None
     stop: Callable[[], str]
+    wait_ready: Callable[[float], None] = lambda timeout: None  # a spawned drive: until its bus is open
 
 
 @contextlib.contextmanager
@@ -99,8 +100,9 @@ def spawned_drive(exp: Experiment, spec: BusSpec, mode: Mode) -> Iterator[DriveH
         plant_file = write_drive_file(exp, tmp)
         log_path = os.path.join(tmp, "drive.log")
         log = open(log_path, "w+b")  # noqa: SIM115 - closed in stop()
+        ready = os.path.join(tmp, "ready")
         cmd = [sys.executable, "-m", "firmware_sim", "--bus", spec.text, "--plant", plant_file,
-               "--mode", mode, "--rate", repr(exp.experiment.rate_hz), "--exit-with-parent"]
+               "--mode", mode, "--rate", repr(exp.experiment.rate_hz), "--exit-with-parent", "--ready-file", ready]
         proc = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL)
 
         def stop() -> str:
@@ -116,7 +118,22 @@ def spawned_drive(exp: Experiment, spec: BusSpec, mode: Mode) -> Iterator[DriveH
             log.close()
             return text
 
-        handle = DriveHandle(proc.pid, stop)
+        def wait_ready(timeout: float) -> None:
+            """Until the drive has opened the bus: Python's start-up is not the bus's silence, and on a
+            slow machine (a TCG VM: 15-20x) it takes longer than any sane handshake timeout."""
+            deadline = time.monotonic() + timeout
+            while not os.path.exists(ready):
+                if proc.poll() is not None:
+                    text = stop().strip().splitlines()
+                    said = f"; drive said: {text[-1]}" if text else ""
+                    raise BenchFault("no_drive", f"the drive process exited with status {proc.returncode} "
+                                     f"before it opened bus {spec.text}{said}")
+                if time.monotonic() > deadline:
+                    raise BenchFault("no_drive", f"the drive process did not open bus {spec.text} within "
+                                     f"{timeout:g} s (runtime.drive_start_timeout)")
+                time.sleep(0.01)
+
+        handle = DriveHandle(proc.pid, stop, wait_ready)
         try:
             yield handle
         finally:
@@ -141,6 +158,7 @@ def run_one(exp: Experiment, controller: str, spec: BusSpec, mode: Mode, drive: 
     try:
         if drive == "spawn":
             with spawned_drive(exp, spec, mode) as handle:
+                handle.wait_ready(exp.runtime.drive_start_timeout)
                 try:
                     return _run(exp, law, port, mode, None, handle, spec.text, sink_factory, stop_requested, notes)
                 except BenchFault as exc:

@@ -387,6 +387,9 @@ class RuntimeConfig:
         default=None, metadata=_m("consecutive missed replies before abort (null: 10 ms worth)", ge=1)
     )
     handshake_timeout: float = field(default=10.0, metadata=_m("wait for the drive's heartbeat", "s", gt=0))
+    drive_start_timeout: float = field(
+        default=120.0, metadata=_m("a spawned drive: wait this long for its process to open the bus (then the "
+                                   "handshake timeout runs)", "s", gt=0))
     realtime_priority: int = field(default=50, metadata=_m("SCHED_FIFO priority when permitted (0: off)", ge=0, le=99))
     cpu: int | None = field(default=None, metadata=_m("pin the loop to this CPU", ge=0))
 

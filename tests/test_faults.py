@@ -192,3 +192,35 @@ def test_controller_clamps_its_own_command() -> None:
 
 def test_interrupt_signal_names() -> None:
     assert signal.SIGINT + 128 == 130
+
+
+def _fake_python(tmp_path: Path, body: str) -> str:
+    script = tmp_path / "fake-python"
+    script.write_text(f"#!/bin/sh\n{body}\n")
+    script.chmod(0o755)
+    return str(script)
+
+
+@pytest.mark.parametrize("body, limit, message", [
+    ("echo 'ModuleNotFoundError: firmware_sim' >&2; exit 3", 30.0,
+     "the drive process exited with status 3 before it opened bus virtual:start-test; "
+     "drive said: ModuleNotFoundError: firmware_sim"),
+    ("exec sleep 30", 0.3, "the drive process did not open bus virtual:start-test within 0.3 s"),
+])
+def test_a_spawned_drive_that_never_opens_the_bus(tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
+                                                  body: str, limit: float, message: str) -> None:
+    """The wait for a spawned drive is its start-up (however slow the machine), not the handshake's
+    10 s; a drive that dies or hangs before opening the bus is a clean fault naming what happened."""
+    from tdc_hil.bench import run_one
+    from tdc_hil.bus import parse_bus_spec
+    from tdc_hil.config import load_experiment, replace
+    from tdc_hil.errors import BenchFault
+
+    exp = load_experiment(str(S4))
+    exp = replace(exp, runtime=replace(exp.runtime, drive_start_timeout=limit))
+    monkeypatch.setattr(sys, "executable", _fake_python(tmp_path, body))
+    started = time.monotonic()
+    with pytest.raises(BenchFault, match=re.escape(message)) as info:
+        run_one(exp, "pid", parse_bus_spec("virtual:start-test"), "lockstep", "spawn")
+    assert info.value.cause == "no_drive"
+    assert time.monotonic() - started < 20.0     # the hung one was stopped, not waited for

@@ -29,10 +29,11 @@ codec = Codec()
 SHORT = ["--set", "experiment.duration=1.0"]
 PAPER_ARM = ROOT / "configs" / "plants" / "paper_arm.yaml"
 # Python runs 15-20x slower inside the VM, and the host deschedules the VM's vCPUs for up to a few
-# hundred ms: a spawned drive may need far more than the 10 s default to start, and a lockstep reply
-# more than the 0.25 s default (a reply counted lost would be held, and the run would no longer equal
-# the embedded one). Lockstep timing is not what these tests check, so its limits are wide here.
-SLOW_START = ["--set", "runtime.handshake_timeout=180", "--set", "runtime.lockstep_timeout=30",
+# hundred ms: a lockstep reply may take more than the 0.25 s default (a reply counted lost would be
+# held, and the run would no longer equal the embedded one). Lockstep timing is not what these tests
+# check, so its limits are wide here. (A spawned drive's slow start needs nothing: the controller waits
+# for its process to open the bus, runtime.drive_start_timeout, before the handshake's clock starts.)
+VM_LIMITS = ["--set", "runtime.lockstep_timeout=30",
               "--set", "drive.watchdog_periods=30000"]
 
 
@@ -65,7 +66,7 @@ def test_every_frame_type_through_af_can_and_back() -> None:
 def test_lockstep_over_vcan0_equals_the_embedded_run() -> None:
     ref = cli_json("run", "-e", str(S4), "-c", "tdcivf", "--no-log", *SHORT)["runs"][0]
     got = cli_json("run", "-e", str(S4), "-c", "tdcivf", "--bus", CAN_CHANNEL, "--mode", "lockstep", "--no-log",
-                   *SHORT, *SLOW_START, timeout=600)["runs"][0]
+                   *SHORT, *VM_LIMITS, timeout=600)["runs"][0]
     assert got["bus"] == CAN_CHANNEL and got["ticks"] == ref["ticks"] == 1000
     for key in ("max_abs_error_rad", "mean_abs_error_rad", "rms_error_rad"):
         assert abs(got[key] - ref[key]) <= 1e-9, key
