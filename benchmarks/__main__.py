@@ -191,7 +191,8 @@ def main(argv: list[str] | None = None) -> int:
     n = 2000 if args.quick else 20000
     log("micro: step(), plant, codec, logging")
     result["micro"] = {"step_us": micro.law_steps(S4, n), "plant_advance_us": micro.plant_advance(S4, n // 4),
-                       "codec_us": micro.codec_costs(n), "logging": micro.logging_cost(n)}
+                       "codec_us": micro.codec_costs(n), "embedded_link_us": micro.embedded_link(n),
+                       "logging": micro.logging_cost(n)}
     with tempfile.TemporaryDirectory(prefix="tdc-hil-bench-") as tmp:
         plan = [("embedded", None, ("virtual", "tdc-hil-bench-echo"))]
         if "udp_multicast" not in args.skip:
@@ -289,7 +290,8 @@ def render(r: dict[str, Any]) -> str:
     lines.append("")
     lines.append("step() us (best of 5): " + ", ".join(f"{k} {_fmt(v['best'])}" for k, v in mi["step_us"].items())
                  + f"; plant advance (10 substeps) {_fmt(mi['plant_advance_us']['best'])} us")
-    lines.append("codec us/frame: " + ", ".join(f"{k} {_fmt(v['best'])}" for k, v in mi["codec_us"].items()))
+    lines.append("codec us/frame: " + ", ".join(f"{k} {_fmt(v['best'])}" for k, v in mi["codec_us"].items())
+                 + f"; embedded link send + recv {_fmt(mi['embedded_link_us']['best'])} us/frame")
     lg = mi["logging"]
     lines.append(f"logging: {lg['loop_us_per_tick']} us/tick in the loop, {lg['writer_us_per_tick']} us/tick in the "
                  f"writer process, {lg['bytes_per_tick']} bytes/tick = {lg['bytes_per_tick'] * 60000 / 1e6:.1f} MB per "

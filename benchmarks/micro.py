@@ -1,4 +1,4 @@
-"""In-process costs: each law's step(), the plant, the codec, and the logger's share of a tick."""
+"""In-process costs: each law's step(), the plant, the codec, the embedded link, and the logger's share of a tick."""
 
 from __future__ import annotations
 
@@ -80,6 +80,30 @@ def codec_costs(n: int) -> dict[str, dict[str, float]]:
     return {"encode_torque_cmd": _per_call_us(encode_command, n), "encode_encoder": _per_call_us(encode_encoder, n),
             "encode_ft_force": _per_call_us(encode_ft, n), "decode_torque_cmd": _per_call_us(decode(fid_cmd, cmd), n),
             "decode_encoder": _per_call_us(decode(fid_enc, enc), n), "decode_ft_force": _per_call_us(decode(fid_ft, ft), n)}
+
+
+def embedded_link(n: int) -> dict[str, float]:
+    """One frame through the embedded bench's in-process link: send on one port, recv on the other
+    (each with one listener, as in a run)."""
+    from tdc_hil.bus import embedded_channel, open_embedded
+
+    channel = embedded_channel()
+    a, b = open_embedded(channel), open_embedded(channel)
+    for port in (a, b):
+        port.listeners.append(lambda ts, fid, data, tx: None)
+    data = bytes(8)
+
+    def run(count: int) -> None:
+        send, recv = a.send, b.recv
+        for _ in range(count):
+            send(0x201, data)
+            recv(0.0)
+
+    try:
+        return _per_call_us(run, n)
+    finally:
+        a.close()
+        b.close()
 
 
 def logging_cost(n: int, fields: int = 20) -> dict[str, Any]:

@@ -20,6 +20,7 @@ def test_quick_benchmark_runs_and_has_the_keys(tmp_path: Path) -> None:
     assert set(r["micro"]["step_us"]) == {"pid", "afc", "ifbic", "tdcivf"}
     assert all(v["best"] > 0 for v in r["micro"]["step_us"].values())
     assert {"loop_us_per_tick", "writer_us_per_tick", "bytes_per_tick"} <= set(r["micro"]["logging"])
+    assert r["micro"]["embedded_link_us"]["best"] > 0
     for name in ("embedded", "udp_multicast"):
         t = r["transports"][name]
         echo = t["floor_echo"]
@@ -29,6 +30,7 @@ def test_quick_benchmark_runs_and_has_the_keys(tmp_path: Path) -> None:
         assert run["timing"]["cpu_us_per_tick"]["controller"] > 0 and run["mcap_bytes_per_minute"] > 0
         assert "log_off" in t["product"]["tdcivf"]
         assert t["lockstep"]["ticks_per_s"] > 0 and t["lockstep"]["realtime_factor"] > 0
+        assert len(t["lockstep"]["runs"]) == 3                          # the median of three, each kept
         assert set(t["ratios"]) == {"lateness_p99_over_loop_floor", "lateness_p99_over_echo_floor",
                                     "rtt_p50_over_echo_floor", "rtt_p99_over_echo_floor"}
     assert r["transports"]["udp_multicast"]["product"]["tdcivf"]["log_on"]["timing"]["cpu_us_per_tick"]["drive"] > 0
