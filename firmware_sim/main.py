@@ -17,6 +17,9 @@ from tdc_hil.errors import UserError
 from .drive import ClockMode, DriveNode
 
 
+DRIVE_PRIORITY = 40  # SCHED_FIFO in realtime mode: below the controller (50), above everything else
+
+
 class DriveLoop:
     """Receive frames, hand them to the node, run its timers; until stopped."""
 
@@ -54,7 +57,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--rate", type=float, default=None, help="the controller's rate (Hz), for the watchdog")
     ap.add_argument("--exit-with-parent", action="store_true", help="exit when the parent process goes away")
     ap.add_argument("--ready-file", default=None, help="write the pid here once the bus is open")
-    ap.add_argument("--realtime-priority", type=int, default=40)
+    ap.add_argument("--realtime-priority", type=int, default=DRIVE_PRIORITY,
+                    help="SCHED_FIFO priority in realtime mode (below the controller's 50; 0: off)")
     args = ap.parse_args(argv)
     try:
         cfg = load_drive_file(args.plant)

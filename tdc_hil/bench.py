@@ -61,7 +61,7 @@ class DriveHandle:
 def embedded_drive(exp: Experiment, mode: Mode) -> Iterator[tuple[BusPort, Callable[[], None] | None, DriveHandle]]:
     """The drive in this process; yields (controller port, pump or None, handle)."""
     from firmware_sim.drive import DriveNode
-    from firmware_sim.main import DriveLoop
+    from firmware_sim.main import DRIVE_PRIORITY, DriveLoop
 
     channel = embedded_channel()
     ctl = open_embedded(channel)
@@ -75,7 +75,13 @@ def embedded_drive(exp: Experiment, mode: Mode) -> Iterator[tuple[BusPort, Calla
             loop.service(0.0)
         node.heartbeat()
     else:
-        thread = threading.Thread(target=loop.run, name="embedded-drive", daemon=True)
+        priority = DRIVE_PRIORITY if exp.runtime.realtime_priority > 0 else 0
+
+        def drive_thread() -> None:  # the spawned drive's scheduling, for this thread only (Linux: per thread)
+            rt.setup_realtime(priority, None)
+            loop.run()
+
+        thread = threading.Thread(target=drive_thread, name="embedded-drive", daemon=True)
         thread.start()
 
     def stop() -> str:

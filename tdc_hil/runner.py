@@ -1,7 +1,7 @@
 """The controller's loop: read -> update -> write, once per tick, against a drive on a bus.
 
-One run = handshake (the drive's heartbeat seen, fault reset if needed, enable), ``ticks`` control
-periods, disable. Each tick k:
+One run = handshake (the drive's heartbeat seen and its clock checked against ours, fault reset if needed,
+enable), ``ticks`` control periods, disable. Each tick k:
 
 1. (realtime) wait for the absolute deadline ``start + k L`` (sleep, then spin); lateness is the
    time the tick actually started after it;

@@ -16,7 +16,8 @@ from conftest import IN_VM, S4, assert_one_line_error, cli, cli_json
 
 UDP = "udp_multicast:239.74.163.2"
 SHORT = ["--set", "experiment.duration=1.5"]
-RELAXED = ["--set", "drive.watchdog_periods=500", "--set", "runtime.max_missed_replies=200"]
+# a realtime function test, not a timing test: this host stalls a vCPU for up to ~250 ms (benchmarks)
+RELAXED = ["--set", "drive.watchdog_periods=500", "--set", "runtime.max_missed_replies=500"]
 
 pytestmark = pytest.mark.multiprocess
 
