@@ -268,13 +268,21 @@ class DriveNode:
             self.applied_torque = torques
             self.plant.advance(np.asarray(torques), dt, brake=brake)
             positions = self.plant.position.tolist()
-        # 5. limits
+        # 5. limits: position, then speed (a drive trips on overspeed long before a runaway arm
+        #    reaches its position limits: the trip that matters after a controller stall)
         lo, hi = self.cfg.drive.position_limits
         if enabled:
             for pos in positions:
                 if not lo <= pos <= hi:
                     self.fault(FaultCode.POSITION_LIMIT, int(round(pos * 1000)))
                     break
+            else:
+                vmax = self.cfg.drive.velocity_limit
+                velocities = (self.plant.velocity,) if self.axes == 1 else self.plant.velocity.tolist()
+                for vel in velocities:
+                    if not -vmax <= vel <= vmax:
+                        self.fault(FaultCode.OVERSPEED, int(round(vel * 100)))
+                        break
         # 6. reply
         self._reply(cmd.seq, now, positions)
 

@@ -182,6 +182,9 @@ class DriveConfig:
     node_id: int = field(default=1, metadata=_m("CAN node id", ge=1, le=0x0F))
     torque_limit: float = field(default=300.0, metadata=_m("saturation of the applied torque", "Nm", gt=0))
     position_limits: tuple[float, float] = (-3.0, 3.0)
+    velocity_limit: float = field(
+        default=10.0, metadata=_m("overspeed trip: a joint faster than this faults the drive (the paper's runs "
+                                  "peak at 0.62 rad/s, the 2-DOF cooperation at 1.19)", "rad/s", gt=0))
     watchdog_periods: int = field(default=100, metadata=_m("command timeout in control periods", ge=1))
     encoder_counts_per_rev: int = field(default=1 << 20, metadata=_m("", "counts/rev", ge=16, le=1 << 24))
     brake_when_disabled: bool = True

@@ -111,6 +111,7 @@ class FaultCode(enum.IntEnum):
     POSITION_LIMIT = 2      # software position limit exceeded
     BAD_COMMAND = 3         # command that failed its check while enabled
     INTERNAL = 4            # the drive's own software failed
+    OVERSPEED = 5           # joint velocity beyond the drive's velocity limit
 
 
 @dataclass(frozen=True)
@@ -176,7 +177,8 @@ LAYOUTS: dict[Function, Layout] = {
         Signal("state", "B", doc="DriveState after the fault"),
         Signal("flags", "B", doc="Status flags"),
         Signal("seq", "H", doc="last command seq seen"),
-        Signal("detail", "h", doc="code-specific detail (position limit: position in mrad)"),
+        Signal("detail", "h", doc="code-specific detail (position limit: position in mrad; overspeed: "
+                                  "velocity in 0.01 rad/s; saturates at the int16 range)"),
     ), "DRIVE", "Sent once when the drive enters FAULT (and repeated with each heartbeat while in FAULT)."),
     Function.ENCODER: Layout(Function.ENCODER, "ENCODER", (
         Signal("position", "i", doc="counts, 2 pi / counts_per_rev rad each"),

@@ -499,7 +499,8 @@ class ControllerNode:
         f = self.drive_fault
         if f is not None:
             code = FaultCode(f.code).name if f.code in FaultCode._value2member_map_ else str(f.code)
-            detail = f" (position {f.detail / 1000:.3f} rad)" if f.code == FaultCode.POSITION_LIMIT else ""
+            detail = (f" (position {f.detail / 1000:.3f} rad)" if f.code == FaultCode.POSITION_LIMIT
+                      else f" (velocity {f.detail / 100:.2f} rad/s)" if f.code == FaultCode.OVERSPEED else "")
             return f"drive node {self.node} faulted: {code}{detail}"
         state = self._got_encoder.status & 0x03 if self._got_encoder is not None else -1
         return f"drive node {self.node} left ENABLED (state {DriveState(state).name if state >= 0 else '?'})"

@@ -75,6 +75,34 @@ def test_position_limit_faults_and_takes_torque_off() -> None:
     assert node.state is DriveState.DISABLED
 
 
+def test_overspeed_faults_before_the_position_limit() -> None:
+    """A runaway (full torque, nothing holding the arm back) trips on speed long before the limits."""
+    node, sent, _ = make(velocity_limit=2.0, torque_limit=300.0)
+    for seq in range(1, 200):
+        command(node, seq, 300.0)
+        if node.state is DriveState.FAULT:
+            break
+    assert node.fault_code is FaultCode.OVERSPEED and node.applied_torque == 0.0   # off at the trip
+    faults = [v for v in replies(sent) if isinstance(v, DriveFault)]
+    assert faults[0].code == FaultCode.OVERSPEED and 2.0 < faults[0].detail / 100 < 2.5
+    assert abs(node.plant.position) < 0.05                      # tripped within a few cm of travel
+    command(node, seq + 1, 300.0)
+    assert node.applied_torque == 0.0                           # torque off, stays off until reset
+
+
+def test_a_controller_stall_under_the_watchdog_trips_on_speed() -> None:
+    """Realtime: a controller that stalls for 90 ms (under the 100 ms watchdog) after commanding a large
+    torque leaves it applied for 90 ms; the next command finds the arm too fast and the drive trips."""
+    node, sent, clock = make("realtime", velocity_limit=10.0, torque_limit=300.0)
+    command(node, 1, 0.0)
+    clock.t += 0.001
+    command(node, 2, 200.0)
+    clock.t += 0.090                                   # the stall: 200 Nm held on a 1 kg m^2 link
+    command(node, 3, 200.0)
+    assert node.state is DriveState.FAULT and node.fault_code is FaultCode.OVERSPEED
+    assert node.applied_torque == 0.0
+
+
 def test_watchdog_realtime_takes_torque_off_and_accepts_a_reset() -> None:
     node, sent, clock = make("realtime", watchdog_periods=20)
     command(node, 1, 5.0)

@@ -167,6 +167,15 @@ def test_leaving_the_position_limits_faults_the_drive(tmp_path: Path) -> None:
     assert 0 < ticks < 6000 and ticks == json.loads(meta["summary"]["result"])["ticks"]
 
 
+def test_overspeed_faults_the_drive(tmp_path: Path) -> None:
+    proc = cli("run", "-e", str(S4), "-c", "pid", "--out", str(tmp_path), "--set", "drive.velocity_limit=0.3")
+    assert proc.returncode == 1                                 # PID peaks at 0.62 rad/s on this trajectory
+    assert re.search(r"drive node 1 faulted: OVERSPEED \(velocity -?0\.3\d rad/s\)", proc.stderr), proc.stderr
+    (log,) = list(tmp_path.glob("*.mcap"))
+    ticks, meta = mcap_ticks(str(log))
+    assert 0 < ticks < 6000 and ticks == json.loads(meta["summary"]["result"])["ticks"]
+
+
 def test_a_non_finite_torque_is_never_sent(tmp_path: Path) -> None:
     proc = cli("run", "-e", str(S4), "-c", "tdcivf", "--out", str(tmp_path),
                "--set", "controller.mbar=1e308", "--set", "controller.gamma=1e308")

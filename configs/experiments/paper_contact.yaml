@@ -47,6 +47,7 @@ plant:
 drive:
   torque_limit: 300.0
   position_limits: [-3.0, 3.0]
+  velocity_limit: 10.0              # rad/s, overspeed trip (the runs peak at 0.62)
   encoder_counts_per_rev: 1048576   # 2^20
 
 trajectory:

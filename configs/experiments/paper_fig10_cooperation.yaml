@@ -36,6 +36,7 @@ drive:
   node_id: 1                   # joints 1 and 2 are drive nodes 1 and 2
   torque_limit: 150.0
   position_limits: [-3.0, 3.0]
+  velocity_limit: 10.0              # rad/s, overspeed trip (the circle and the push peak at 1.19)
   encoder_counts_per_rev: 1048576
 
 trajectory:

@@ -13,4 +13,5 @@ drive:
   node_id: 1
   torque_limit: 300.0
   position_limits: [-3.0, 3.0]
+  velocity_limit: 10.0              # rad/s, overspeed trip (the runs peak at 0.62)
   watchdog_periods: 100
