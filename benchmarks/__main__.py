@@ -60,10 +60,19 @@ def run_cli(args: list[str], timeout: float = 900) -> dict[str, Any]:
     return run
 
 
+# The realtime runs measure timing, and this host stalls a vCPU for up to ~250 ms. A stall hands a law a
+# position that moved for many periods as if it moved for one (the drive holds the last torque in
+# the meantime), and AFC's unbounded adaptation can then run the arm away: with the drive's trips at
+# their defaults, two full runs each lost an AFC run to POSITION_LIMIT. The trips are the bench's
+# safety, tested in tests/test_faults.py and tests/test_drive.py; here they would end the run whose
+# timing is being measured, so the timing runs widen them (and the watchdog and the lost-reply limit).
+TIMING_RUN_LIMITS = ["--set", "drive.watchdog_periods=1000", "--set", "runtime.max_missed_replies=100000",
+                     "--set", "drive.velocity_limit=1000", "--set", "drive.position_limits=[-1000, 1000]"]
+
+
 def product(bus: str | None, law: str, seconds: float, logging: bool, out: str) -> dict[str, Any]:
     args = ["run", "-e", S4 if law != "ifbic" else S4.replace("paper_s4", "paper_s3"), "-c", law, "--mode", "realtime",
-            "--set", f"experiment.duration={seconds}", "--set", "drive.watchdog_periods=1000",
-            "--set", "runtime.max_missed_replies=100000", "--out", out]
+            "--set", f"experiment.duration={seconds}", *TIMING_RUN_LIMITS, "--out", out]
     if bus:
         args += ["--bus", bus]
     if not logging:
@@ -77,6 +86,24 @@ def product(bus: str | None, law: str, seconds: float, logging: bool, out: str) 
         keep["mcap_bytes_per_minute"] = round(size / (run["ticks"] / 1000.0) * 60.0)
         os.unlink(run["mcap"])
     return keep
+
+
+def logging_ab(bus: str | None, pairs: int, seconds: float, out: str) -> dict[str, Any]:
+    """Logging on against off, interleaved: ``pairs`` x (on, off) realtime TDCIVF runs of ``seconds``.
+
+    One pair of runs minutes apart compares the host's noise at two moments more than it compares
+    logging (the PID pair of one full run: p99 15 ms with logging on, 43 ms off); interleaving short
+    runs and taking the median of each side's p99 puts both sides under the same noise."""
+    p99: dict[str, list[float]] = {"on": [], "off": []}
+    for _ in range(pairs):
+        for side in ("on", "off"):
+            run = product(bus, "tdcivf", seconds, side == "on", out)
+            if "error" in run:
+                return run
+            p99[side].append(run["timing"]["lateness_us"]["p99"])
+    med = {side: sorted(v)[len(v) // 2] for side, v in p99.items()}
+    return {"pairs": pairs, "seconds": seconds, "lateness_p99_us": p99, "median_p99_us": med,
+            "ratio_on_over_off": round(med["on"] / med["off"], 3) if med["off"] else None}
 
 
 def lockstep(bus: str | None, seconds: float, repeats: int = 3) -> dict[str, Any]:
@@ -114,8 +141,12 @@ def transport(name: str, bus: str | None, iface: tuple[str, str], quick: bool, t
             log(f"{name}: {law} realtime {seconds:g} s, logging {'on' if logging else 'off'}")
             entry["log_on" if logging else "log_off"] = product(bus, law, seconds, logging, tmp)
         out["product"][law] = entry
+    if bus == UDP:
+        pairs, secs = (1, 2.0) if quick else (5, 5.0)
+        log(f"{name}: logging on/off, {pairs} interleaved pairs of {secs:g} s")
+        out["logging_ab"] = logging_ab(bus, pairs, secs, tmp)
     log(f"{name}: lockstep throughput")
-    out["lockstep"] = lockstep(bus, 3.0 if quick else 10.0)
+    out["lockstep"] = lockstep(bus, 2.0 if quick else 10.0)
     return out
 
 
@@ -155,7 +186,11 @@ def targets(result: dict[str, Any]) -> list[dict[str, Any]]:
         r = udp.get("ratios", {})
         add("udp rtt p50 <= 1.5x echo floor", r.get("rtt_p50_over_echo_floor"), 1.5)
         add("udp rtt p99 <= 1.5x echo floor", r.get("rtt_p99_over_echo_floor"), 1.5)
-    if on and off and off["lateness_us"]["p99"]:
+    ab = udp.get("logging_ab", {})
+    if ab.get("ratio_on_over_off") is not None:
+        add(f"logging on/off lateness p99 <= 1.1 (median of {ab['pairs']} interleaved pairs)",
+            ab["ratio_on_over_off"], 1.1)
+    elif on and off and off["lateness_us"]["p99"]:
         add("logging on/off lateness p99 <= 1.1", round(on["lateness_us"]["p99"] / off["lateness_us"]["p99"], 3), 1.1)
     emb = result["transports"].get("embedded", {}).get("lockstep", {})
     add("lockstep embedded >= 20x real time", emb.get("realtime_factor"), 20.0, smaller_is_better=False)
@@ -292,6 +327,13 @@ def render(r: dict[str, Any]) -> str:
                  + f"; plant advance (10 substeps) {_fmt(mi['plant_advance_us']['best'])} us")
     lines.append("codec us/frame: " + ", ".join(f"{k} {_fmt(v['best'])}" for k, v in mi["codec_us"].items())
                  + f"; embedded link send + recv {_fmt(mi['embedded_link_us']['best'])} us/frame")
+    for name, t in r["transports"].items():
+        ab = t.get("logging_ab")
+        if ab and "median_p99_us" in ab:
+            lines.append(f"logging on/off, {name}, {ab['pairs']} interleaved pairs of {ab['seconds']:g} s: lateness p99 "
+                         f"on {', '.join(_fmt(x) for x in ab['lateness_p99_us']['on'])} / off "
+                         f"{', '.join(_fmt(x) for x in ab['lateness_p99_us']['off'])} us; medians' ratio "
+                         f"{_fmt(ab['ratio_on_over_off'])}")
     lg = mi["logging"]
     lines.append(f"logging: {lg['loop_us_per_tick']} us/tick in the loop, {lg['writer_us_per_tick']} us/tick in the "
                  f"writer process, {lg['bytes_per_tick']} bytes/tick = {lg['bytes_per_tick'] * 60000 / 1e6:.1f} MB per "
