@@ -254,8 +254,8 @@ class EmbeddedPort(BusPort):
 
     Not python-can, on purpose: the embedded lockstep bench is the hot path (four frames a tick, at
     about 20 000 ticks per second), and python-can's virtual bus built a ``Message`` per frame and per
-    receiver and went through ``BusABC``'s layers both ways: 35 % of a lockstep tick by cProfile
-    (``BusPort.send``/``recv`` and the bus below them). Frames travel here as the
+    receiver and went through ``BusABC``'s layers both ways: ``BusPort.send``/``recv`` and the bus below
+    them were 25 % of a lockstep tick by cProfile of a 10 s run, 14 % with this link. Frames travel here as the
     ``(id, data, timestamp)`` tuples :meth:`BusPort.recv` returns, through ``queue.SimpleQueue``
     (thread-safe: the realtime embedded bench runs its drive in a thread). Same semantics as the
     virtual bus otherwise: the sender does not hear itself, every frame goes to the listeners.
