@@ -131,7 +131,8 @@ def test_late_replies_are_counted_over_a_real_bus() -> None:
     out = cli_json("run", "-e", str(S4), "-c", "pid", "--bus", UDP, "--mode", "realtime", "--no-log",
                    "--set", "experiment.duration=2", "--set", "drive.faults.delay_pct=5", "--set",
                    "drive.faults.delay=0.003", "--set", "drive.watchdog_periods=500",
-                   "--set", "runtime.max_missed_replies=500", isolated=True)["runs"][0]
+                   "--set", "runtime.max_missed_replies=500", "--set", "drive.velocity_limit=1000",
+                   "--set", "drive.position_limits=[-1000, 1000]", isolated=True)["runs"][0]
     t = out["timing"]
     assert t["late_replies"] > 20 and out["ticks"] == 2000          # ~100 delayed by 3 ms, seen as late
 

@@ -16,8 +16,10 @@ from conftest import IN_VM, S4, assert_one_line_error, cli, cli_json
 
 UDP = "udp_multicast:239.74.163.2"
 SHORT = ["--set", "experiment.duration=1.5"]
-# a realtime function test, not a timing test: this host stalls a vCPU for up to ~250 ms (benchmarks)
-RELAXED = ["--set", "drive.watchdog_periods=500", "--set", "runtime.max_missed_replies=500"]
+# a realtime function test, not a timing test: this host stalls a vCPU for up to ~250 ms (benchmarks),
+# and a stall can make a law run the arm away (README, Performance); the trips are tested in test_faults
+RELAXED = ["--set", "drive.watchdog_periods=500", "--set", "runtime.max_missed_replies=500",
+           "--set", "drive.velocity_limit=1000", "--set", "drive.position_limits=[-1000, 1000]"]
 
 pytestmark = pytest.mark.multiprocess
 
