@@ -277,6 +277,9 @@ class AfcConfig(PidConfig):
     alpha: float = field(default=0.7, metadata=_m("momentum", ge=0, lt=1))
     degree: int = field(default=1, metadata=_m("polynomial degree h", ge=0, le=6))
     velocity_source: Literal["measured", "desired"] = "measured"
+    estimate_limit: float | None = field(
+        default=None, metadata=_m("bound on |friction estimate| with conditional adaptation (null: unbounded, "
+                                  "as in the chapter)", "Nm", gt=0))
 
 
 @dataclass(frozen=True)

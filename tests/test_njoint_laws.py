@@ -270,3 +270,37 @@ def test_make_law_refuses_shapes_that_do_not_fit() -> None:
         exp = replace(Experiment(), controllers=planar_experiment(
             "cartesian_tdcivf", CircleTrajectory(), cartesian_tdcivf=CartesianTdcivfConfig()).controllers)
         make_law("cartesian_tdcivf", exp)
+
+
+def test_bounded_afc_two_joints_are_two_single_joints_to_the_bit() -> None:
+    """estimate_limit (conditional adaptation) on both paths: the same numbers, and the bound holds."""
+    cfg = replace(CFGS["afc"], eta=0.05, estimate_limit=2.0)
+    one = singles("afc", cfg, False, 40.0)
+    two = pair("afc", cfg, False, 40.0)
+    held = 0
+    for k in range(400):
+        pos, tau_s, stale = joint_inputs(k)
+        t = k * L
+        taus = [law.step(Measurement(t, p, ts, stale)) for law, p, ts in zip(one, pos, tau_s)]
+        tau2 = two.step(Measurement(t, np.array(pos), np.array(tau_s), stale))
+        assert tau2.tolist() == taus, k
+        assert two.friction_estimate.tolist() == [law.friction_estimate for law in one]
+        assert all(abs(law.friction_estimate) <= 2.0 for law in one)
+        held += sum(abs(law.friction_estimate) == 2.0 for law in one)
+    assert held > 0                                   # the bound acted in this run
+
+
+def test_bounded_afc_does_not_wind_up_on_a_velocity_spike() -> None:
+    """A controller stall: eq. (24) sees 100 ms of motion as one period. Unbounded, eq. (37) winds the
+    coefficients up; bounded, the step is refused and the compensation stays within the bound."""
+    def run(limit: float | None) -> Afc:
+        law = Afc(replace(CFGS["afc"], degree=1, estimate_limit=limit), L, Hold(0.0), 1e6)
+        law.step(Measurement(0.0, 0.0))
+        law.step(Measurement(L, 0.0))
+        for k in range(2, 6):
+            law.step(Measurement(k * L, -0.5 - 0.001 * k))   # 0.5 rad in "one period": 500 rad/s
+        return law
+    free, bounded = run(None), run(20.0)
+    assert abs(free.friction_estimate) > 1e3
+    assert abs(bounded.friction_estimate) <= 20.0
+    assert max(abs(c) for side in (1, -1) for c in bounded.coefficients[side]) < 1e3

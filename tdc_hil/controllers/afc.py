@@ -30,6 +30,11 @@ class Afc(Pid):
     n-joint path to the bit). Terms: ``pid_torque``, ``friction_estimate``, ``p_plus_0..h``,
     ``p_minus_0..h`` for one joint; for n joints ``pid_torque_1..n``, ``friction_estimate_1..n``,
     ``p_plus_<i>_<joint>`` and ``p_minus_<i>_<joint>`` (coefficient-major).
+
+    ``estimate_limit`` (off by default: the chapter's law is unbounded) is the bound a real drive
+    wants: a step of eq. (37) that would carry |p . v| past it is not taken (its momentum is
+    dropped), and the compensation is clipped to it. Without it, one wrong velocity (a controller
+    stall makes eq. (24) see many periods of motion as one) can wind the coefficients up for good.
     """
 
     name = "afc"
@@ -39,6 +44,7 @@ class Afc(Pid):
                  impedance: bool = False, *, joints: int = 1, link_lengths: Sequence[float] | None = None) -> None:
         self.eta, self.alpha, self.degree = cfg.eta, cfg.alpha, cfg.degree
         self.use_desired = cfg.velocity_source == "desired"
+        self.estimate_limit = cfg.estimate_limit
         coefficient_names = tuple(f"p_{side}_{i}" for side in ("plus", "minus") for i in range(cfg.degree + 1))
         self.term_names = ("pid_torque", "friction_estimate") + coefficient_names
         super().__init__(cfg, period, trajectory, command_limit, impedance, joints=joints, link_lengths=link_lengths)
@@ -81,6 +87,9 @@ class Afc(Pid):
             phi.append(phi[-1] * qd)
         p, dp = self.coefficients[side], self._momentum[side]
         eta_e = self.eta * u_r
+        limit = self.estimate_limit
+        if limit is not None:
+            return self._bounded_step(p, dp, phi, eta_e, limit) + u_r
         estimate = 0.0
         for i, v in enumerate(phi):
             dp[i] = eta_e * v + self.alpha * dp[i]
@@ -88,6 +97,25 @@ class Afc(Pid):
             estimate += p[i] * v
         self.friction_estimate = estimate
         return estimate + u_r
+
+    def _bounded_step(self, p: list[float], dp: list[float], phi: list[float], eta_e: float, limit: float) -> float:
+        """Eq. (37) with conditional adaptation: the step is taken only if it keeps |p . v| <= limit.
+        (Computed as the vector path computes it, so that both give the same numbers to the bit.)"""
+        steps = [eta_e * v + self.alpha * d for v, d in zip(phi, dp)]
+        new = [c + s for c, s in zip(p, steps)]
+        estimate = new[0] + 0.0
+        for c, v in zip(new[1:], phi[1:]):
+            estimate = estimate + c * v
+        if -limit <= estimate <= limit:
+            p[:], dp[:] = new, steps
+        else:
+            dp[:] = [0.0] * len(dp)
+            estimate = p[0] + 0.0
+            for c, v in zip(p[1:], phi[1:]):
+                estimate = estimate + c * v
+            estimate = max(-limit, min(limit, estimate))
+        self.friction_estimate = estimate
+        return estimate
 
     def _torque_joints(self) -> Any:
         """The same steps for n joints at once: each joint's set chosen by the sign of its velocity with
@@ -108,14 +136,19 @@ class Afc(Pid):
         coef, mom = self._coef, self._mom
         dp = (self.eta * u_r)[:, None] * phi + self.alpha * np.where(on_plus, mom[0], mom[1])
         p = np.where(on_plus, coef[0], coef[1]) + dp
+        limit = self.estimate_limit
+        if limit is not None:                              # conditional adaptation, per joint
+            over = (np.abs(self._estimate(p, phi)) > limit)[:, None]
+            p = np.where(over, np.where(on_plus, coef[0], coef[1]), p)
+            dp = np.where(over, 0.0, dp)
         # a joint at exactly zero velocity neither adapts nor compensates
         np.copyto(coef[0], p, where=on_plus)
         np.copyto(coef[1], p, where=on_minus)
         np.copyto(mom[0], dp, where=on_plus)
         np.copyto(mom[1], dp, where=on_minus)
-        estimate = p[:, 0] + 0.0                           # summed in the float loop's order
-        for i in range(1, self.degree + 1):
-            estimate = estimate + p[:, i] * phi[:, i]
+        estimate = self._estimate(p, phi)
+        if limit is not None:
+            estimate = np.clip(estimate, -limit, limit)
         self.friction_estimate = np.where(moving, estimate, 0.0)
         return np.where(moving, estimate + u_r, u_r)
 
@@ -123,3 +156,10 @@ class Afc(Pid):
         if self.joints == 1:
             return (self.pid_output, self.friction_estimate, *self.coefficients[1], *self.coefficients[-1])
         return self._flat([self.pid_output, self.friction_estimate, self._coef[0].T.ravel(), self._coef[1].T.ravel()])
+
+    def _estimate(self, p: np.ndarray, phi: np.ndarray) -> np.ndarray:
+        """p . v per joint, summed in the float loop's order (the same numbers to the bit)."""
+        estimate = p[:, 0] + 0.0
+        for i in range(1, self.degree + 1):
+            estimate = estimate + p[:, i] * phi[:, i]
+        return estimate
