@@ -63,6 +63,14 @@ def pair(name: str, cfg: Any, impedance: bool, limit: float) -> Any:
     return LAWS[name](cfg, L, traj, limit, impedance, joints=2)  # type: ignore[call-arg]
 
 
+def step_both(one: list[Any], two: Any, k: int) -> tuple[list[float], np.ndarray]:
+    """Tick k of the two single-joint laws and of the two-joint law, on the same joint inputs."""
+    pos, tau_s, stale = joint_inputs(k)
+    t = k * L
+    taus = [law.step(Measurement(t, p, ts, stale)) for law, p, ts in zip(one, pos, tau_s)]
+    return taus, two.step(Measurement(t, np.array(pos), np.array(tau_s), stale))
+
+
 def term_dict(law: Any) -> dict[str, float]:
     return dict(zip(law.term_names, law.terms()))
 
@@ -75,10 +83,7 @@ def test_two_joints_are_two_single_joints_to_the_bit(name: str, impedance: bool)
     two = pair(name, CFGS[name], impedance, limit)
     clamped = 0
     for k in range(400):
-        pos, tau_s, stale = joint_inputs(k)
-        t = k * L
-        taus = [law.step(Measurement(t, p, ts, stale)) for law, p, ts in zip(one, pos, tau_s)]
-        tau2 = two.step(Measurement(t, np.array(pos), np.array(tau_s), stale))
+        taus, tau2 = step_both(one, two, k)
         assert isinstance(tau2, np.ndarray) and tau2.shape == (2,)
         assert tau2.tolist() == taus, k                       # == on floats: to the bit
         assert two.error.tolist() == [law.error for law in one]
@@ -279,10 +284,7 @@ def test_bounded_afc_two_joints_are_two_single_joints_to_the_bit() -> None:
     two = pair("afc", cfg, False, 40.0)
     held = 0
     for k in range(400):
-        pos, tau_s, stale = joint_inputs(k)
-        t = k * L
-        taus = [law.step(Measurement(t, p, ts, stale)) for law, p, ts in zip(one, pos, tau_s)]
-        tau2 = two.step(Measurement(t, np.array(pos), np.array(tau_s), stale))
+        taus, tau2 = step_both(one, two, k)
         assert tau2.tolist() == taus, k
         assert two.friction_estimate.tolist() == [law.friction_estimate for law in one]
         assert all(abs(law.friction_estimate) <= 2.0 for law in one)
