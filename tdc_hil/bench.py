@@ -54,7 +54,8 @@ def write_drive_file(exp: Experiment, directory: str) -> str:
 class DriveHandle:
     pid: int | None
     stop: Callable[[], str]
-    wait_ready: Callable[[float], None] = lambda timeout: None  # a spawned drive: until its bus is open
+    # a spawned drive: wait_ready(timeout, stop_requested) returns once its bus is open
+    wait_ready: Callable[[float, Callable[[], bool]], None] = lambda timeout, stop_requested: None
 
 
 @contextlib.contextmanager
@@ -124,11 +125,13 @@ def spawned_drive(exp: Experiment, spec: BusSpec, mode: Mode) -> Iterator[DriveH
             log.close()
             return text
 
-        def wait_ready(timeout: float) -> None:
+        def wait_ready(timeout: float, stop_requested: Callable[[], bool]) -> None:
             """Until the drive has opened the bus: Python's start-up is not the bus's silence, and on a
             slow machine (a TCG VM: 15-20x) it takes longer than any sane handshake timeout."""
             deadline = time.monotonic() + timeout
             while not os.path.exists(ready):
+                if stop_requested():
+                    raise BenchFault("interrupted", "interrupted while the drive was starting")
                 if proc.poll() is not None:
                     text = stop().strip().splitlines()
                     said = f"; drive said: {text[-1]}" if text else ""
@@ -164,7 +167,7 @@ def run_one(exp: Experiment, controller: str, spec: BusSpec, mode: Mode, drive: 
     try:
         if drive == "spawn":
             with spawned_drive(exp, spec, mode) as handle:
-                handle.wait_ready(exp.runtime.drive_start_timeout)
+                handle.wait_ready(exp.runtime.drive_start_timeout, stop_requested)
                 try:
                     return _run(exp, law, port, mode, None, handle, spec.text, sink_factory, stop_requested, notes)
                 except BenchFault as exc:

@@ -234,3 +234,17 @@ def test_a_spawned_drive_that_never_opens_the_bus(tmp_path: Path, monkeypatch: p
         run_one(exp, "pid", parse_bus_spec("virtual:start-test"), "lockstep", "spawn")
     assert info.value.cause == "no_drive"
     assert time.monotonic() - started < 20.0     # the hung one was stopped, not waited for
+
+
+def test_an_interrupt_while_the_drive_starts_is_not_a_long_wait(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    from tdc_hil.bench import run_one
+    from tdc_hil.bus import parse_bus_spec
+    from tdc_hil.config import load_experiment
+    from tdc_hil.errors import BenchFault
+
+    monkeypatch.setattr(sys, "executable", _fake_python(tmp_path, "exec sleep 30"))
+    started = time.monotonic()
+    with pytest.raises(BenchFault, match="interrupted while the drive was starting") as info:
+        run_one(load_experiment(str(S4)), "pid", parse_bus_spec("virtual:start-test"), "lockstep", "spawn",
+                stop_requested=lambda: True)
+    assert info.value.cause == "interrupted" and time.monotonic() - started < 20.0
