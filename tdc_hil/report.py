@@ -127,13 +127,17 @@ def contact_metrics(log: RunLog, exp: Any) -> dict[str, Any] | None:
 IMPEDANCE_BAND_S = 0.1
 
 
-def impedance_error_norm(log: RunLog) -> np.ndarray:
+IMPEDANCE_WINDOWS_S = (0.0, 0.01, 0.05, 0.1)  # reported side by side: 0 = per tick
+
+
+def impedance_error_norm(log: RunLog, band: float = IMPEDANCE_BAND_S) -> np.ndarray:
     """|e_imp| per tick, e_imp = M_xd (xdd_d - xdd) + B_xd (xd_d - xd) + K_xd (x_d - x) + F_s, averaged
-    over the last 0.1 s (causal). Per tick it is dominated by the double differencing of quantised
-    encoder positions (one count moves the tip ~4 um: ~80 N of M_xd xdd); since e_imp = M_xd ds/dt
-    (eq. 20), the 0.1 s average is M_xd (s(t) - s(t - 0.1 s)) / 0.1 s, the band of the interaction."""
+    over the last ``band`` s (causal; 0: per tick). Per tick it is dominated by the double differencing
+    of quantised encoder positions (one count moves the tip ~4 um: ~80 N of M_xd xdd); since
+    e_imp = M_xd ds/dt (eq. 20), the 0.1 s average is M_xd (s(t) - s(t - 0.1 s)) / 0.1 s, the band of
+    the interaction."""
     rate = 1.0 / float(np.median(np.diff(log.column("t")))) if log.ticks.shape[0] > 1 else 1000.0
-    w = max(1, int(round(IMPEDANCE_BAND_S * rate)))
+    w = max(1, int(round(band * rate)))
     window = np.ones(w) / w
     n = log.ticks.shape[0]
     ex = np.convolve(log.column("e_imp_x"), window)[:n]
@@ -176,6 +180,10 @@ def cooperation_metrics(log: RunLog, exp: Any) -> dict[str, Any] | None:
     pushed = (t >= a) & (t < b)
     e_imp = impedance_error_norm(log)
     out["pushed_rms_impedance_error_n"] = float(np.sqrt(np.mean(e_imp[pushed] ** 2))) if pushed.any() else None
+    # the same for other averaging windows, so that the choice of 0.1 s is visible, not hidden
+    out["pushed_rms_impedance_error_by_window_n"] = {
+        f"{band:g}": float(np.sqrt(np.mean(impedance_error_norm(log, band)[pushed] ** 2)))
+        for band in IMPEDANCE_WINDOWS_S} if pushed.any() else None
     if log.has("s_x"):
         s = np.hypot(log.column("s_x"), log.column("s_y"))
         out["pushed_rms_sliding_m_s"] = float(np.sqrt(np.mean(s[pushed] ** 2))) if pushed.any() else None
@@ -407,7 +415,7 @@ def contact_table(cases: Sequence[CaseRecord]) -> str:
 
 def cooperation_table(cases: Sequence[CaseRecord]) -> str:
     headers = ["case", "law", "free space: max \\|x_d - x\\| [mm]", "pushed: RMS \\|e_imp\\| (0.1 s) [N]",
-               "pushed: RMS \\|s\\| [mm/s]", "steady push [N]", "displacement [mm]", "F / K_xd [mm]", "error [%]"]
+               "the same per tick / 10 ms / 50 ms [N]", "pushed: RMS \\|s\\| [mm/s]", "steady push [N]", "displacement [mm]", "F / K_xd [mm]", "error [%]"]
     rows = []
     for c in cases:
         k = c.metrics.get("cooperation")
@@ -418,8 +426,12 @@ def cooperation_table(cases: Sequence[CaseRecord]) -> str:
         def mm(v: float | None) -> float | None:
             return None if v is None else 1000.0 * v
 
+        def windows(w: dict[str, float] | None) -> str:
+            return " / ".join(_f(w.get(band), ".2f") for band in ("0", "0.01", "0.05")) if w else "-"
+
         rows.append([f"`{c.name}`", law_label(c.controller), _f(mm(k["free_max_tracking_error_m"]), ".3f"),
-                     _f(k["pushed_rms_impedance_error_n"], ".3f"), _f(mm(k.get("pushed_rms_sliding_m_s")), ".3f"),
+                     _f(k["pushed_rms_impedance_error_n"], ".3f"), windows(k.get("pushed_rms_impedance_error_by_window_n")),
+                     _f(mm(k.get("pushed_rms_sliding_m_s")), ".3f"),
                      _f(k.get("steady_force_n"), ".2f"), _f(mm(k.get("steady_displacement_m")), ".3f"),
                      _f(mm(k.get("target_displacement_m")), ".3f"), _f(None if rel is None else 100.0 * rel, ".1f")])
     return _md_table(headers, rows) if rows else ""

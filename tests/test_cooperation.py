@@ -29,6 +29,17 @@ def test_pushed_tdcivf_has_the_smaller_impedance_error(sweep: dict) -> None:  # 
     assert t < i, (t, i)  # measured: IFBIC 0.70 N, TDCIVF 0.45 N (0.1 s band)
 
 
+def test_the_impedance_error_is_reported_for_every_window(sweep: dict) -> None:  # type: ignore[type-arg]
+    """The 0.1 s band is a choice; the other windows are in the report beside it. Per tick both laws
+    show the same quantisation noise (within 5 %); the ordering holds from 50 ms of averaging up."""
+    i, t = (sweep[n]["cooperation"] for n in ("cartesian_ifbic", "cartesian_tdcivf"))
+    wi, wt = i["pushed_rms_impedance_error_by_window_n"], t["pushed_rms_impedance_error_by_window_n"]
+    assert set(wi) == set(wt) == {"0", "0.01", "0.05", "0.1"}
+    assert wi["0.1"] == i["pushed_rms_impedance_error_n"] and wt["0.1"] == t["pushed_rms_impedance_error_n"]
+    assert abs(wt["0"] - wi["0"]) < 0.05 * wi["0"] and wi["0"] > 10.0    # measured: 43.5 N and 44.6 N
+    assert wt["0.05"] < wi["0.05"] and wt["0.1"] < wi["0.1"]              # measured: 0.85 < 0.97, 0.45 < 0.70
+
+
 @pytest.mark.parametrize("law", ["cartesian_ifbic", "cartesian_tdcivf"])
 def test_the_arm_behaves_as_the_target_spring(sweep: dict, law: str) -> None:  # type: ignore[type-arg]
     c = sweep[law]["cooperation"]
