@@ -46,7 +46,7 @@ import numpy as np
 from tdc_hil.config import ForceProfileConfig, Planar2Config
 from tdc_hil.kinematics import forward, jacobian
 
-from .plant import substeps
+from .plant import SubsteppedPlant
 
 STICKING_BAND = 1e-6  # rad/s, as firmware_sim.friction.Friction.sticking_band
 
@@ -98,7 +98,7 @@ def _solve(m11: float, m12: float, m22: float, r1: float, r2: float, hold1: bool
     return (m22 * r1 - m12 * r2) / det, (m11 * r2 - m12 * r1) / det, 0.0, 0.0
 
 
-class Planar2Arm:
+class Planar2Arm(SubsteppedPlant):
     """State (``position``, ``velocity`` (2,) arrays, ``time``, ``stuck`` per joint) and the dynamics."""
 
     def __init__(self, cfg: Planar2Config) -> None:
@@ -175,19 +175,12 @@ class Planar2Arm:
         return kinetic + self.g1 * math.sin(th1) + self.g2 * math.sin(th1 + th2)
 
     # -- integration ---------------------------------------------------------------------------
-    def advance(self, torque: Any, duration: float, brake: bool = False) -> None:
-        """Run for ``duration`` s with the joint ``torque`` (2,) held, in substeps of at most 1/substep_hz.
+    def _braked(self) -> None:
+        self.velocity = np.zeros(2)
+        self.acceleration = np.zeros(2)
 
-        ``brake``: the holding brakes are engaged (drive disabled or faulted); the arm does not move.
-        """
-        if duration <= 0.0:
-            return
-        n, h = substeps(duration, self.substep)
-        if brake:
-            self.velocity = np.zeros(2)
-            self.acceleration = np.zeros(2)
-            self.time += duration
-            return
+    def _integrate(self, torque: Any, n: int, h: float) -> None:
+        """n substeps of h seconds with the joint ``torque`` (2,) held."""
         tau1, tau2 = float(torque[0]), float(torque[1])
         a1c, a2c, a3 = self.a1, self.a2, self.a3
         g1c, g2c = self.g1, self.g2

@@ -16,6 +16,7 @@ The plant is pure: it knows nothing of buses or clocks; :meth:`advance` is told 
 from __future__ import annotations
 
 import math
+from typing import Any
 
 from tdc_hil.config import PlantConfig, PushConfig
 
@@ -45,7 +46,33 @@ def substeps(duration: float, substep: float) -> tuple[int, float]:
     return n, duration / n
 
 
-class FrictionArm:
+class SubsteppedPlant:
+    """What every plant's ``advance`` shares: the torque held for ``duration`` seconds, integrated in
+    equal substeps of at most ``substep``; with the holding brake engaged (drive disabled or faulted)
+    the joints do not move. A plant gives ``_braked()`` (its state at rest under the brake) and
+    ``_integrate(torque, n, h)`` (n substeps of h seconds, the hot loop)."""
+
+    substep: float
+    time: float
+
+    def advance(self, torque: Any, duration: float, brake: bool = False) -> None:
+        if duration <= 0.0:
+            return
+        if brake:
+            self.time += duration
+            self._braked()
+            return
+        n, h = substeps(duration, self.substep)
+        self._integrate(torque, n, h)
+
+    def _braked(self) -> None:
+        raise NotImplementedError
+
+    def _integrate(self, torque: Any, n: int, h: float) -> None:
+        raise NotImplementedError
+
+
+class FrictionArm(SubsteppedPlant):
     """State (position, velocity, time) and the dynamics of the single link."""
 
     def __init__(self, cfg: PlantConfig) -> None:
@@ -86,21 +113,14 @@ class FrictionArm:
                 + 0.5 * c.spring * self.position**2)
 
     # -- integration ---------------------------------------------------------------------------
-    def advance(self, torque: float, duration: float, brake: bool = False) -> None:
-        """Run for ``duration`` seconds with ``torque`` held, in substeps of at most 1/substep_hz.
+    def _braked(self) -> None:
+        self.velocity = 0.0
+        self.acceleration = 0.0
+        self.env_torque = self.wall_torque(self.position, 0.0)
+        self.ext_torque = push_force(self.cfg.push, self.time) * self.cfg.length
 
-        ``brake``: a holding brake is engaged (drive disabled or faulted); the link does not move.
-        """
-        if duration <= 0.0:
-            return
-        n, h = substeps(duration, self.substep)
-        if brake:
-            self.velocity = 0.0
-            self.acceleration = 0.0
-            self.time += duration
-            self.env_torque = self.wall_torque(self.position, 0.0)
-            self.ext_torque = push_force(self.cfg.push, self.time) * self.cfg.length
-            return
+    def _integrate(self, torque: float, n: int, h: float) -> None:
+        """n substeps of h seconds with ``torque`` (Nm) held: symplectic Euler, Karnopp stiction."""
         c = self.cfg
         f = self.friction
         inertia, mgl, spring, length, push = c.inertia, self.mgl, c.spring, c.length, c.push

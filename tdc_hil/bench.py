@@ -50,6 +50,12 @@ def write_drive_file(exp: Experiment, directory: str) -> str:
     return path
 
 
+def drive_said(text: str) -> str:
+    """``"; drive said: LAST LINE"`` of a stopped drive's output, or "" when it said nothing."""
+    lines = text.strip().splitlines()
+    return f"; drive said: {lines[-1]}" if lines else ""
+
+
 @dataclass
 class DriveHandle:
     pid: int | None
@@ -133,10 +139,8 @@ def spawned_drive(exp: Experiment, spec: BusSpec, mode: Mode) -> Iterator[DriveH
                 if stop_requested():
                     raise BenchFault("interrupted", "interrupted while the drive was starting")
                 if proc.poll() is not None:
-                    text = stop().strip().splitlines()
-                    said = f"; drive said: {text[-1]}" if text else ""
                     raise BenchFault("no_drive", f"the drive process exited with status {proc.returncode} "
-                                     f"before it opened bus {spec.text}{said}")
+                                     f"before it opened bus {spec.text}{drive_said(stop())}")
                 if time.monotonic() > deadline:
                     raise BenchFault("no_drive", f"the drive process did not open bus {spec.text} within "
                                      f"{timeout:g} s (runtime.drive_start_timeout)")
@@ -172,9 +176,7 @@ def run_one(exp: Experiment, controller: str, spec: BusSpec, mode: Mode, drive: 
                     return _run(exp, law, port, mode, None, handle, spec.text, sink_factory, stop_requested, notes)
                 except BenchFault as exc:
                     if exc.cause == "no_drive":
-                        text = handle.stop().strip().splitlines()
-                        tail = f"; drive said: {text[-1]}" if text else ""
-                        raise BenchFault("no_drive", f"{exc}{tail}") from exc
+                        raise BenchFault("no_drive", f"{exc}{drive_said(handle.stop())}") from exc
                     raise
         return _run(exp, law, port, mode, None, DriveHandle(None, lambda: ""), spec.text, sink_factory,
                     stop_requested, notes)

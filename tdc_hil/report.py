@@ -127,7 +127,7 @@ def contact_metrics(log: RunLog, exp: Any) -> dict[str, Any] | None:
 IMPEDANCE_BAND_S = 0.1
 
 
-IMPEDANCE_WINDOWS_S = (0.0, 0.01, 0.05, 0.1)  # reported side by side: 0 = per tick
+IMPEDANCE_WINDOWS_S = (0.0, 0.01, 0.05, IMPEDANCE_BAND_S)  # reported side by side: 0 = per tick
 
 
 def impedance_error_norm(log: RunLog, band: float = IMPEDANCE_BAND_S) -> np.ndarray:
@@ -178,12 +178,11 @@ def cooperation_metrics(log: RunLog, exp: Any) -> dict[str, Any] | None:
     out["free_max_tracking_error_m"] = float(err[free].max()) if free.any() else None
     a, b = phases["pushed"]
     pushed = (t >= a) & (t < b)
-    e_imp = impedance_error_norm(log)
-    out["pushed_rms_impedance_error_n"] = float(np.sqrt(np.mean(e_imp[pushed] ** 2))) if pushed.any() else None
-    # the same for other averaging windows, so that the choice of 0.1 s is visible, not hidden
-    out["pushed_rms_impedance_error_by_window_n"] = {
-        f"{band:g}": float(np.sqrt(np.mean(impedance_error_norm(log, band)[pushed] ** 2)))
-        for band in IMPEDANCE_WINDOWS_S} if pushed.any() else None
+    # every averaging window, so that the choice of the 0.1 s band is visible, not hidden
+    by_window = {f"{band:g}": float(np.sqrt(np.mean(impedance_error_norm(log, band)[pushed] ** 2)))
+                 for band in IMPEDANCE_WINDOWS_S} if pushed.any() else None
+    out["pushed_rms_impedance_error_n"] = by_window[f"{IMPEDANCE_BAND_S:g}"] if by_window else None
+    out["pushed_rms_impedance_error_by_window_n"] = by_window
     if log.has("s_x"):
         s = np.hypot(log.column("s_x"), log.column("s_y"))
         out["pushed_rms_sliding_m_s"] = float(np.sqrt(np.mean(s[pushed] ** 2))) if pushed.any() else None

@@ -96,16 +96,15 @@ def run_experiment(exp: Experiment, controllers: tuple[str, ...], spec: BusSpec,
 
         try:
             result, node = run_one(exp, name, spec, mode, drive, make_sink if log else None, stop_requested, notes)
-        except BenchFault as exc:
+        except (BenchFault, UserError) as exc:
+            # a UserError here is the bench refusing the run (a drive on the other clock): no torque was sent
+            cause = exc.cause if isinstance(exc, BenchFault) else "refused"
             for s in sinks:
-                s.metadata("fault", {"cause": exc.cause, "message": str(exc)})
+                s.metadata("fault", {"cause": cause, "message": str(exc)})
                 s.close()
-            return results, notes, (exc.cause, str(exc))
-        except UserError as exc:  # the bench refused the run (a mismatched external drive): no torque was sent
-            for s in sinks:
-                s.metadata("fault", {"cause": "refused", "message": str(exc)})
-                s.close()
-            raise
+            if isinstance(exc, UserError):
+                raise
+            return results, notes, (cause, str(exc))
         fault = result.fault
         for s in sinks:
             if fault is not None:

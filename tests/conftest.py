@@ -16,6 +16,11 @@ EXPERIMENTS = ROOT / "configs" / "experiments"
 S3 = EXPERIMENTS / "paper_s3.yaml"
 S4 = EXPERIMENTS / "paper_s4.yaml"
 IN_VM = os.environ.get("TDC_HIL_IN_VM") == "1"
+# For realtime function tests (not timing tests): this host stalls a vCPU for up to ~250 ms
+# (benchmarks), and a stall can make a law run the arm away (README, Performance). The trips these
+# widen have their own tests (test_faults, test_drive).
+STALL_TOLERANT = ["--set", "drive.watchdog_periods=500", "--set", "runtime.max_missed_replies=500",
+                  "--set", "drive.velocity_limit=1000", "--set", "drive.position_limits=[-1000, 1000]"]
 
 
 def multicast_group(worker: str = "") -> str:

@@ -17,7 +17,7 @@ import time
 from pathlib import Path
 
 import pytest
-from conftest import ROOT, S4, cli, cli_json
+from conftest import ROOT, S4, STALL_TOLERANT, cli, cli_json
 
 from tdc_hil.netns import isolated_command
 from tdc_hil.procfs import children, cmdline
@@ -130,9 +130,7 @@ def test_too_many_lost_replies_abort_cleanly(tmp_path: Path) -> None:
 def test_late_replies_are_counted_over_a_real_bus() -> None:
     out = cli_json("run", "-e", str(S4), "-c", "pid", "--bus", UDP, "--mode", "realtime", "--no-log",
                    "--set", "experiment.duration=2", "--set", "drive.faults.delay_pct=5", "--set",
-                   "drive.faults.delay=0.003", "--set", "drive.watchdog_periods=500",
-                   "--set", "runtime.max_missed_replies=500", "--set", "drive.velocity_limit=1000",
-                   "--set", "drive.position_limits=[-1000, 1000]", isolated=True)["runs"][0]
+                   "drive.faults.delay=0.003", *STALL_TOLERANT, isolated=True)["runs"][0]
     t = out["timing"]
     assert t["late_replies"] > 20 and out["ticks"] == 2000          # ~100 delayed by 3 ms, seen as late
 

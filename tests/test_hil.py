@@ -12,14 +12,10 @@ from __future__ import annotations
 import os
 
 import pytest
-from conftest import IN_VM, S4, assert_one_line_error, cli, cli_json
+from conftest import IN_VM, S4, STALL_TOLERANT, assert_one_line_error, cli, cli_json
 
 UDP = "udp_multicast:239.74.163.2"
 SHORT = ["--set", "experiment.duration=1.5"]
-# a realtime function test, not a timing test: this host stalls a vCPU for up to ~250 ms (benchmarks),
-# and a stall can make a law run the arm away (README, Performance); the trips are tested in test_faults
-RELAXED = ["--set", "drive.watchdog_periods=500", "--set", "runtime.max_missed_replies=500",
-           "--set", "drive.velocity_limit=1000", "--set", "drive.position_limits=[-1000, 1000]"]
 
 pytestmark = pytest.mark.multiprocess
 
@@ -40,7 +36,7 @@ def test_lockstep_over_udp_multicast_equals_embedded() -> None:
 
 
 def test_realtime_over_udp_multicast_is_a_separate_process_at_1khz(tmp_path) -> None:  # type: ignore[no-untyped-def]
-    out = cli_json("run", "-e", str(S4), "-c", "tdcivf", "--bus", UDP, "--mode", "realtime", *SHORT, *RELAXED,
+    out = cli_json("run", "-e", str(S4), "-c", "tdcivf", "--bus", UDP, "--mode", "realtime", *SHORT, *STALL_TOLERANT,
                    "--out", str(tmp_path), isolated=True)["runs"][0]
     t = out["timing"]
     assert out["ticks"] == 1500 and out["mode"] == "realtime"
