@@ -207,8 +207,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--skip", action="append", default=[], choices=("embedded", "udp_multicast", "socketcan"))
     args = ap.parse_args(argv)
 
-    from tdc_hil.bus import namespace_is_isolated
-    from tdc_hil.netns import isolated_command
+    from tdc_hil.host.netns import isolated_command
+    from tdc_hil.wire.ports import namespace_is_isolated
 
     if "udp_multicast" not in args.skip and not namespace_is_isolated():
         # multicast never leaves a private namespace: re-run this very command inside one

@@ -22,8 +22,8 @@ import threading
 import time
 from typing import Any
 
-from tdc_hil import rt
-from tdc_hil.stats import percentiles_us
+from tdc_hil.host import rt
+from tdc_hil.logs.metrics import percentiles_us
 
 REPLIES = 3
 

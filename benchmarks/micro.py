@@ -8,9 +8,9 @@ import tempfile
 import time
 from typing import Any
 
-from tdc_hil.config import load_experiment
-from tdc_hil.controllers import LAWS, Measurement, make_law
-from tdc_hil.frames import Codec
+from tdc_hil.config.files import load_experiment
+from tdc_hil.laws import LAWS, Measurement, make_law
+from tdc_hil.wire.frames import Codec
 
 
 def _per_call_us(fn, n: int, repeat: int = 5) -> dict[str, float]:  # type: ignore[no-untyped-def]
@@ -85,7 +85,7 @@ def codec_costs(n: int) -> dict[str, dict[str, float]]:
 def embedded_link(n: int) -> dict[str, float]:
     """One frame through the embedded bench's in-process link: send on one port, recv on the other
     (each with one listener, as in a run)."""
-    from tdc_hil.bus import embedded_channel, open_embedded
+    from tdc_hil.wire.ports import embedded_channel, open_embedded
 
     channel = embedded_channel()
     a, b = open_embedded(channel), open_embedded(channel)
@@ -108,8 +108,8 @@ def embedded_link(n: int) -> dict[str, float]:
 
 def logging_cost(n: int, fields: int = 20) -> dict[str, Any]:
     """The logger's cost inside the loop per tick (4 frames + 1 tick handed to the writer), and the writer's."""
-    from tdc_hil.mcap_log import McapSink
-    from tdc_hil.procfs import cpu_seconds as process_cpu_seconds
+    from tdc_hil.host.procfs import cpu_seconds as process_cpu_seconds
+    from tdc_hil.logs.writer import McapSink
 
     with tempfile.TemporaryDirectory() as tmp:
         path = os.path.join(tmp, "bench.mcap")

@@ -30,7 +30,7 @@ def main(argv: list[str] | None = None) -> int:
     if spy is None:
         print("py-spy is not installed: pip install -e '.[profile]'", file=sys.stderr)
         return 2
-    from tdc_hil.netns import isolated_command
+    from tdc_hil.host.netns import isolated_command
 
     with tempfile.TemporaryDirectory() as tmp:
         raw = os.path.join(tmp, "profile.txt")

@@ -16,7 +16,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from tdc_hil.procfs import children, cmdline, rss_kib
+from tdc_hil.host.procfs import children, cmdline, rss_kib
 
 ROOT = Path(__file__).resolve().parent.parent
 S4 = ROOT / "configs" / "experiments" / "paper_s4.yaml"
@@ -30,8 +30,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--json")
     ap.add_argument("--out", default=None, help="where the MCAP goes (default: a temporary directory)")
     args = ap.parse_args(argv)
-    from tdc_hil.bus import namespace_is_isolated
-    from tdc_hil.netns import isolated_command
+    from tdc_hil.host.netns import isolated_command
+    from tdc_hil.wire.ports import namespace_is_isolated
 
     if args.bus.startswith("udp_multicast") and not namespace_is_isolated():
         return subprocess.call(isolated_command([sys.executable, "-m", "benchmarks.soak",

@@ -36,9 +36,9 @@ from typing import Any, Literal
 
 import numpy as np
 
-from tdc_hil.config import DrivePlantFile, Planar2Config
+from tdc_hil.config.experiment import DrivePlantFile, Planar2Config
 from tdc_hil.errors import CodecError
-from tdc_hil.frames import (
+from tdc_hil.wire.frames import (
     BRAKE,
     ENABLE,
     FAULT_RESET,

@@ -9,13 +9,13 @@ import sys
 import time
 from collections.abc import Callable
 
-from tdc_hil import rt
-from tdc_hil.bus import BusPort, open_bus, parse_bus_spec
-from tdc_hil.config import load_drive_file, replace
+from tdc_hil.config.experiment import replace
+from tdc_hil.config.files import load_drive_file
 from tdc_hil.errors import UserError
+from tdc_hil.host import rt
+from tdc_hil.wire.ports import BusPort, open_bus, parse_bus_spec
 
 from .drive import ClockMode, DriveNode
-
 
 DRIVE_PRIORITY = 40  # SCHED_FIFO in realtime mode: below the controller (50), above everything else
 

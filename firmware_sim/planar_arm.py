@@ -4,7 +4,7 @@ Dynamics (eq. 1 with tau_s = J^T F_ext, eq. 45)::
 
     M(th) thdd + V(th, thd) + G(th) + F(thd) = tau + J(th)^T F_ext
 
-* ``th = (th1, th2)``: th1 from the base +x axis, th2 relative to link 1 (see :mod:`tdc_hil.kinematics`);
+* ``th = (th1, th2)``: th1 from the base +x axis, th2 relative to link 1 (see :mod:`tdc_hil.laws.kinematics`);
   positive torques and angles are counter-clockwise. Link i: length ``l_i``, mass ``m_i`` at ``lc_i``
   (``cfg.com``) from its joint, inertia ``I_i`` about its centre of mass.
 * ``M = [[a1 + 2 a2 c2, a3 + a2 c2], [a3 + a2 c2, a3]]`` with ``a1 = m1 lc1^2 + I1 + m2 (l1^2 + lc2^2) + I2``,
@@ -43,8 +43,8 @@ from typing import Any
 
 import numpy as np
 
-from tdc_hil.config import ForceProfileConfig, Planar2Config
-from tdc_hil.kinematics import forward, jacobian
+from tdc_hil.config.experiment import ForceProfileConfig, Planar2Config
+from tdc_hil.laws.kinematics import forward, jacobian
 
 from .plant import SubsteppedPlant
 

@@ -18,7 +18,7 @@ from __future__ import annotations
 import math
 from typing import Any
 
-from tdc_hil.config import PlantConfig, PushConfig
+from tdc_hil.config.experiment import PlantConfig, PushConfig
 
 from .friction import Friction
 

@@ -11,8 +11,8 @@ from typing import Any
 
 import numpy as np
 
-from tdc_hil.config import FtSensorConfig
-from tdc_hil.frames import Codec
+from tdc_hil.config.experiment import FtSensorConfig
+from tdc_hil.wire.frames import Codec
 
 
 class EncoderModel:

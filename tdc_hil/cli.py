@@ -14,9 +14,9 @@ import sys
 from collections.abc import Callable, Sequence
 from typing import Any
 
-from . import __version__
-from .config import CONTROLLER_NAMES
-from .errors import BenchFault, Interrupted, TdcHilError, UserError
+from tdc_hil import __version__
+from tdc_hil.config.experiment import CONTROLLER_NAMES
+from tdc_hil.errors import BenchFault, Interrupted, TdcHilError, UserError
 
 EXIT_FAULT = 1
 EXIT_USAGE = 2
@@ -61,14 +61,14 @@ def _controllers(text: str | None) -> tuple[str, ...]:
 
 
 def cmd_run(args: argparse.Namespace) -> int:
-    from .bus import parse_bus_spec
-    from .config import load_experiment
-    from .session import run_experiment
+    from tdc_hil.config.files import load_experiment
+    from tdc_hil.loop.session import run_experiment
+    from tdc_hil.wire.ports import parse_bus_spec
 
     selected = _controllers(args.controller)
     path = args.experiment
     if path is None:
-        from .bench import default_experiment
+        from tdc_hil.loop.bench import default_experiment
 
         path = str(default_experiment())
     exp = load_experiment(path, args.set, selected)
@@ -87,7 +87,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     if args.json:
         print(json.dumps({"runs": [r.as_json() for r in results]}, indent=2))
     else:
-        from .report_text import run_table
+        from tdc_hil.study.tables import run_table
 
         print(run_table(results))
     if stop.signame is not None:
@@ -98,7 +98,7 @@ def cmd_run(args: argparse.Namespace) -> int:
 
 
 def cmd_info(args: argparse.Namespace) -> int:
-    from .info import log_info, render_info
+    from tdc_hil.logs.info import log_info, render_info
 
     info = log_info(args.log)
     print(json.dumps(info, indent=2) if args.json else render_info(info))
@@ -106,7 +106,7 @@ def cmd_info(args: argparse.Namespace) -> int:
 
 
 def cmd_replay(args: argparse.Namespace) -> int:
-    from .replay import replay_offline, replay_to_bus
+    from tdc_hil.logs.replay import replay_offline, replay_to_bus
 
     if args.offline:
         if args.bus:
@@ -140,7 +140,7 @@ def cmd_replay(args: argparse.Namespace) -> int:
 
 
 def cmd_compare(args: argparse.Namespace) -> int:
-    from .compare import compare_runs, plot_compare, render_compare
+    from tdc_hil.logs.compare import compare_runs, plot_compare, render_compare
 
     result = compare_runs(args.logs)
     if args.plot:
@@ -151,7 +151,7 @@ def cmd_compare(args: argparse.Namespace) -> int:
 
 
 def cmd_export(args: argparse.Namespace) -> int:
-    from .canfile import export_frames
+    from tdc_hil.logs.canfile import export_frames
 
     n = export_frames(args.log, args.format, args.output, args.direction)
     print(f"wrote {n} frames to {args.output}", file=sys.stderr)
@@ -165,7 +165,7 @@ def cmd_drive(args: argparse.Namespace) -> int:
 
 
 def cmd_dbc(args: argparse.Namespace) -> int:
-    from .dbc import write_dbc
+    from tdc_hil.wire.dbc import write_dbc
 
     nodes = [int(x, 0) for x in args.nodes.split(",")] if args.nodes else [1]
     sensors = [int(x, 0) for x in args.sensors.split(",")] if args.sensors else [0x10]
@@ -179,7 +179,7 @@ def cmd_dbc(args: argparse.Namespace) -> int:
 
 
 def cmd_netns(args: argparse.Namespace) -> int:
-    from .netns import run_isolated
+    from tdc_hil.host.netns import run_isolated
 
     argv = list(args.argv)
     if argv[:1] == ["--"]:
@@ -190,7 +190,7 @@ def cmd_netns(args: argparse.Namespace) -> int:
 
 
 def cmd_sweep(args: argparse.Namespace) -> int:
-    from .sweep import plan_sweep, render_sweep, run_sweep
+    from tdc_hil.study.sweep import plan_sweep, render_sweep, run_sweep
 
     plan = plan_sweep(args.experiment, args.set, args.out, args.mode, args.bus)
     with StopFlag() as stop:
@@ -208,7 +208,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
 
 
 def cmd_report(args: argparse.Namespace) -> int:
-    from .report import report_command
+    from tdc_hil.study.report import report_command
 
     result = report_command(args.log_dir, args.out)
     for note in result["notes"]:

@@ -34,7 +34,7 @@ def cli(*args: str, timeout: float = 300, env: dict[str, str] | None = None,
     """Run ``tdc-hil ARGS`` as a user would; ``isolated`` wraps it in a private network namespace."""
     cmd = [sys.executable, "-m", "tdc_hil", *args]
     if isolated:
-        from tdc_hil.netns import isolated_command
+        from tdc_hil.host.netns import isolated_command
 
         cmd = isolated_command(cmd)
     full_env = dict(os.environ)

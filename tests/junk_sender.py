@@ -16,8 +16,8 @@ import time
 
 import can
 
-from tdc_hil.bus import namespace_is_isolated, parse_bus_spec
-from tdc_hil.frames import Codec
+from tdc_hil.wire.frames import Codec
+from tdc_hil.wire.ports import namespace_is_isolated, parse_bus_spec
 
 
 def main() -> int:

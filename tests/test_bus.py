@@ -7,8 +7,8 @@ import time
 
 import pytest
 
-from tdc_hil.bus import BusPort, embedded_channel, open_embedded, parse_bus_spec
 from tdc_hil.errors import BusError
+from tdc_hil.wire.ports import BusPort, embedded_channel, open_embedded, parse_bus_spec
 
 
 def test_bus_specs() -> None:

@@ -6,7 +6,7 @@ import random
 
 import pytest
 
-from tdc_hil.busload import frame_bits, load_percent
+from tdc_hil.wire.busload import frame_bits, load_percent
 
 
 def canframelen_exact(can_id: int, data: bytes) -> int:

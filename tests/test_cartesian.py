@@ -22,7 +22,7 @@ import numpy as np
 import pytest
 
 from firmware_sim.planar_arm import Planar2Arm
-from tdc_hil.config import (
+from tdc_hil.config.experiment import (
     CartesianIfbicConfig,
     CartesianTdcivfConfig,
     CircleTrajectory,
@@ -32,8 +32,8 @@ from tdc_hil.config import (
     ForceProfileConfig,
     Planar2Config,
 )
-from tdc_hil.controllers import CARTESIAN_LAWS, CartesianIfbic, CartesianTdcivf, Measurement, make_law
-from tdc_hil.kinematics import (
+from tdc_hil.laws import CARTESIAN_LAWS, CartesianIfbic, CartesianTdcivf, Measurement, make_law
+from tdc_hil.laws.kinematics import (
     base_to_sensor,
     damped_inverse,
     forward,
@@ -44,7 +44,7 @@ from tdc_hil.kinematics import (
     sensor_to_base,
     tool_angle,
 )
-from tdc_hil.trajectories import Circle, make_trajectory
+from tdc_hil.laws.trajectories import Circle, make_trajectory
 
 L = 1e-3
 LENGTHS = (0.4, 0.3)

@@ -1,4 +1,4 @@
-"""``tdc_hil.compare`` and ``tdc_hil.canfile`` on real logs of the embedded bench (made once per module)."""
+"""``tdc_hil.logs.compare`` and ``tdc_hil.logs.canfile`` on real logs of the embedded bench (made once per module)."""
 
 from __future__ import annotations
 
@@ -10,11 +10,11 @@ import numpy as np
 import pytest
 from conftest import S4
 
-from tdc_hil.canfile import EXPORT_FORMATS, export_frames, read_frames
-from tdc_hil.compare import compare_runs, plot_compare, render_compare
 from tdc_hil.errors import LogFileError, UserError
-from tdc_hil.logfile import read_log
-from tdc_hil.mcap_log import McapSink
+from tdc_hil.logs.canfile import EXPORT_FORMATS, export_frames, read_frames
+from tdc_hil.logs.compare import compare_runs, plot_compare, render_compare
+from tdc_hil.logs.reader import read_log
+from tdc_hil.logs.writer import McapSink
 
 CONTROLLERS = ("pid", "tdcivf")
 
@@ -27,9 +27,9 @@ KEEPS_DIRECTION = {"asc": True, "blf": True, "log": True, "csv": False}
 
 @pytest.fixture(scope="module")
 def runs(tmp_path_factory: pytest.TempPathFactory) -> dict[str, str]:
-    from tdc_hil.bus import parse_bus_spec
-    from tdc_hil.config import load_experiment
-    from tdc_hil.session import run_experiment
+    from tdc_hil.config.files import load_experiment
+    from tdc_hil.loop.session import run_experiment
+    from tdc_hil.wire.ports import parse_bus_spec
 
     out = tmp_path_factory.mktemp("compare_logs")
     exp = load_experiment(S4, ["experiment.duration=2.0"], CONTROLLERS)

@@ -8,16 +8,10 @@ from pathlib import Path
 import pytest
 from conftest import S3, S4, assert_one_line_error, cli
 
-from tdc_hil.config import (
-    ConfigError,
-    Experiment,
-    TdcivfConfig,
-    apply_overrides,
-    load_drive_file,
-    load_experiment,
-    parse_override,
-)
-from tdc_hil.controllers.tdc import impedance_gains
+from tdc_hil.config.experiment import ConfigError, Experiment, TdcivfConfig
+from tdc_hil.config.files import load_drive_file, load_experiment
+from tdc_hil.config.paths import apply_overrides, parse_override
+from tdc_hil.laws.tdc import impedance_gains
 
 
 def test_paper_files_load_with_the_chapter_numbers() -> None:

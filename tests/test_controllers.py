@@ -8,9 +8,9 @@ from pathlib import Path
 
 import pytest
 
-from tdc_hil.config import AfcConfig, IfbicConfig, PidConfig, TdcivfConfig
-from tdc_hil.controllers import LAWS, Afc, BackwardDifference, Ifbic, Measurement, Pid, Tdcivf
-from tdc_hil.trajectories import Eq33, Hold
+from tdc_hil.config.experiment import AfcConfig, IfbicConfig, PidConfig, TdcivfConfig
+from tdc_hil.laws import LAWS, Afc, BackwardDifference, Ifbic, Measurement, Pid, Tdcivf
+from tdc_hil.laws.trajectories import Eq33, Hold
 
 L = 1e-3
 
@@ -121,8 +121,8 @@ def test_reset_returns_to_the_first_step(name: str) -> None:
 
 
 def test_laws_touch_no_clock_bus_or_file() -> None:
-    root = Path(__file__).resolve().parent.parent / "tdc_hil" / "controllers"
-    banned = {"time", "can", "socket", "os", "io", "threading", "tdc_hil.bus", "mcap"}
+    root = Path(__file__).resolve().parent.parent / "tdc_hil" / "laws"
+    banned = {"time", "can", "socket", "os", "io", "threading", "tdc_hil.wire.ports", "mcap"}
     for path in root.glob("*.py"):
         tree = ast.parse(path.read_text())
         for node in ast.walk(tree):

@@ -52,7 +52,7 @@ def test_two_drive_nodes_on_the_bus_and_the_bus_load(sweep: dict, tmp_path: Path
     log = sweep["cartesian_tdcivf"]["mcap"]
     info = cli_json("info", log)
     assert info["ticks"] == 24000 and info["complete"]
-    from tdc_hil.logfile import read_log
+    from tdc_hil.logs.reader import read_log
 
     run = read_log(log)
     ids = {f["id"] for f in run.frames}
@@ -87,7 +87,7 @@ def test_dbc_for_two_drives_decodes_both(tmp_path: Path) -> None:
     proc = cli("dbc", "--nodes", "1,2", "-o", str(tmp_path / "two.dbc"))
     assert proc.returncode == 0
     db = cantools.database.load_file(str(tmp_path / "two.dbc"))
-    from tdc_hil.frames import Codec
+    from tdc_hil.wire.frames import Codec
 
     c = Codec()
     for node in (1, 2):

@@ -5,8 +5,8 @@ from __future__ import annotations
 import pytest
 
 from firmware_sim.drive import TRANSITIONS, DriveNode, Event
-from tdc_hil.config import DriveConfig, DrivePlantFile, FaultInjectionConfig, PlantConfig
-from tdc_hil.frames import Codec, Control, DriveFault, DriveState, Encoder, FaultCode, FtForce, Status
+from tdc_hil.config.experiment import DriveConfig, DrivePlantFile, FaultInjectionConfig, PlantConfig
+from tdc_hil.wire.frames import Codec, Control, DriveFault, DriveState, Encoder, FaultCode, FtForce, Status
 
 codec = Codec()
 

@@ -19,8 +19,8 @@ from pathlib import Path
 import pytest
 from conftest import ROOT, S4, STALL_TOLERANT, cli, cli_json
 
-from tdc_hil.netns import isolated_command
-from tdc_hil.procfs import children, cmdline
+from tdc_hil.host.netns import isolated_command
+from tdc_hil.host.procfs import children, cmdline
 
 UDP = "udp_multicast:239.74.163.2"
 pytestmark = pytest.mark.multiprocess
@@ -62,7 +62,7 @@ def test_drive_killed_mid_run(tmp_path: Path) -> None:
     summary = json.loads(meta["summary"]["result"])
     assert ticks == summary["ticks"] > 500          # every tick the controller completed is in the file
     # after the fault: one torque-off command, nothing that could move the arm
-    from tdc_hil.logfile import read_log
+    from tdc_hil.logs.reader import read_log
 
     frames = [f for f in read_log(str(log)).frames if f["direction"] == "tx" and f["id"] == 0x201]
     assert frames[-1]["data"][:4] == b"\0\0\0\0" and frames[-1]["data"][6] == 0  # torque 0, not enabled
@@ -105,7 +105,7 @@ def test_lost_replies_are_held_and_counted(tmp_path: Path) -> None:
     assert 150 < lost < 450, lost                                   # ~5 % of 6000
     assert lossy["ticks"] == 6000 and lossy.get("fault") is None
     assert lossy["max_abs_error_rad"] < 3 * clean["max_abs_error_rad"]
-    from tdc_hil.logfile import read_log
+    from tdc_hil.logs.reader import read_log
 
     log = read_log(lossy["mcap"], frames=False)
     acc, stale = log.column("acceleration"), log.column("stale")
@@ -179,19 +179,19 @@ def test_a_non_finite_torque_is_never_sent(tmp_path: Path) -> None:
     proc = cli("run", "-e", str(S4), "-c", "tdcivf", "--out", str(tmp_path),
                "--set", "controller.mbar=1e308", "--set", "controller.gamma=1e308")
     assert proc.returncode == 1 and "non-finite torque" in proc.stderr and "Traceback" not in proc.stderr
-    from tdc_hil.logfile import read_log
+    from tdc_hil.logs.reader import read_log
 
     (log,) = list(tmp_path.glob("*.mcap"))
     for f in read_log(str(log)).frames:
         if f["id"] == 0x201:  # every command that went out decodes to a finite torque
-            from tdc_hil.frames import Codec
+            from tdc_hil.wire.frames import Codec
 
             assert abs(Codec().decode(0x201, f["data"]).torque) < 1e4
 
 
 def test_controller_clamps_its_own_command() -> None:
     out = cli_json("run", "-e", str(S4), "-c", "pid", "--out", "/tmp", "--set", "experiment.command_limit=12")["runs"][0]
-    from tdc_hil.logfile import read_log
+    from tdc_hil.logs.reader import read_log
 
     torque = read_log(out["mcap"], frames=False).column("torque")
     assert abs(torque).max() == 12.0 and out["frames"]["saturated_replies"] == 0
@@ -219,10 +219,11 @@ def test_a_spawned_drive_that_never_opens_the_bus(tmp_path: Path, monkeypatch: p
                                                   body: str, limit: float, message: str) -> None:
     """The wait for a spawned drive is its start-up (however slow the machine), not the handshake's
     10 s; a drive that dies or hangs before opening the bus is a clean fault naming what happened."""
-    from tdc_hil.bench import run_one
-    from tdc_hil.bus import parse_bus_spec
-    from tdc_hil.config import load_experiment, replace
+    from tdc_hil.config.experiment import replace
+    from tdc_hil.config.files import load_experiment
     from tdc_hil.errors import BenchFault
+    from tdc_hil.loop.bench import run_one
+    from tdc_hil.wire.ports import parse_bus_spec
 
     exp = load_experiment(str(S4))
     exp = replace(exp, runtime=replace(exp.runtime, drive_start_timeout=limit))
@@ -235,10 +236,10 @@ def test_a_spawned_drive_that_never_opens_the_bus(tmp_path: Path, monkeypatch: p
 
 
 def test_an_interrupt_while_the_drive_starts_is_not_a_long_wait(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
-    from tdc_hil.bench import run_one
-    from tdc_hil.bus import parse_bus_spec
-    from tdc_hil.config import load_experiment
+    from tdc_hil.config.files import load_experiment
     from tdc_hil.errors import BenchFault
+    from tdc_hil.loop.bench import run_one
+    from tdc_hil.wire.ports import parse_bus_spec
 
     monkeypatch.setattr(sys, "executable", _fake_python(tmp_path, "exec sleep 30"))
     started = time.monotonic()

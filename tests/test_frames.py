@@ -7,9 +7,9 @@ from pathlib import Path
 
 import pytest
 
-from tdc_hil.dbc import write_dbc
 from tdc_hil.errors import CodecError
-from tdc_hil.frames import (
+from tdc_hil.wire.dbc import write_dbc
+from tdc_hil.wire.frames import (
     Codec,
     DriveFault,
     Encoder,
@@ -149,9 +149,9 @@ def test_only_frames_packs_bytes() -> None:
             text = path.read_text()
             rel = path.relative_to(ROOT).as_posix()
             if "import can\n" in text or "from can " in text or "from can." in text:
-                if rel not in ("tdc_hil/bus.py", "tdc_hil/canfile.py"):
+                if rel not in ("tdc_hil/wire/ports.py", "tdc_hil/logs/canfile.py"):
                     offenders.append(f"{rel} imports can")
             if "struct.Struct(" in text or "struct.pack(" in text:
-                if rel not in ("tdc_hil/frames.py", "tdc_hil/mcap_log.py", "tdc_hil/logfile.py"):
+                if rel not in ("tdc_hil/wire/frames.py", "tdc_hil/logs/writer.py", "tdc_hil/logs/reader.py"):
                     offenders.append(f"{rel} packs bytes")
     assert not offenders, offenders

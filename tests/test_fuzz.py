@@ -9,9 +9,19 @@ import yaml
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from tdc_hil.config import ConfigError, experiment_from_dict, load_experiment
+from tdc_hil.config.experiment import ConfigError
+from tdc_hil.config.files import experiment_from_dict, load_experiment
 from tdc_hil.errors import CodecError
-from tdc_hil.frames import ID_TABLE, Codec, Control, DriveFault, Encoder, FtForce, Heartbeat, TorqueCommand
+from tdc_hil.wire.frames import (
+    ID_TABLE,
+    Codec,
+    Control,
+    DriveFault,
+    Encoder,
+    FtForce,
+    Heartbeat,
+    TorqueCommand,
+)
 
 codec = Codec()
 ids = st.one_of(st.sampled_from(sorted(ID_TABLE)), st.integers(0, 0x7FF), st.integers(0, 0x1FFFFFFF))

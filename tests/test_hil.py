@@ -70,7 +70,7 @@ def test_external_drive_on_the_bus(tmp_path) -> None:  # type: ignore[no-untyped
 
     from conftest import ROOT
 
-    from tdc_hil.netns import isolated_command
+    from tdc_hil.host.netns import isolated_command
 
     script = (f"{sys.executable} -m firmware_sim --bus {UDP} --plant {S4} --mode lockstep & "
               f"DRIVE=$!; {sys.executable} -m tdc_hil run -e {S4} -c pid --bus {UDP} --mode lockstep "
@@ -93,8 +93,8 @@ def test_an_external_drive_on_the_other_clock_is_refused_before_any_torque(tmp_p
 
     from conftest import ROOT
 
-    from tdc_hil.logfile import read_log
-    from tdc_hil.netns import isolated_command
+    from tdc_hil.host.netns import isolated_command
+    from tdc_hil.logs.reader import read_log
 
     for drive_mode, run_mode in (("realtime", "lockstep"), ("lockstep", "realtime")):
         out = tmp_path / run_mode

@@ -169,7 +169,7 @@ def test_sigkill_loses_at_most_the_last_second(tmp_path: Path, victim: str) -> N
     An external drive counts the commands it received: that is how many ticks the controller did.
     The kill comes after 2.5 s of a 60 s lockstep run: no race decides the outcome, only how far it got.
     """
-    from tdc_hil.netns import isolated_command
+    from tdc_hil.host.netns import isolated_command
 
     out = tmp_path / "logs"
     script = (

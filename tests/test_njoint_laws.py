@@ -16,7 +16,7 @@ from typing import Any
 import numpy as np
 import pytest
 
-from tdc_hil.config import (
+from tdc_hil.config.experiment import (
     AfcConfig,
     Eq33Trajectory,
     Experiment,
@@ -30,11 +30,11 @@ from tdc_hil.config import (
     TdcivfConfig,
     replace,
 )
-from tdc_hil.controllers import LAWS, Afc, Measurement, Pid, Tdcivf, make_law, per_joint
-from tdc_hil.controllers.base import flat_names, joint_torque
 from tdc_hil.errors import ConfigError
-from tdc_hil.kinematics import jacobian
-from tdc_hil.trajectories import Eq33, Hold, Joints, QuinticSegments
+from tdc_hil.laws import LAWS, Afc, Measurement, Pid, Tdcivf, make_law, per_joint
+from tdc_hil.laws.base import flat_names, joint_torque
+from tdc_hil.laws.kinematics import jacobian
+from tdc_hil.laws.trajectories import Eq33, Hold, Joints, QuinticSegments
 
 L = 1e-3
 CFGS: dict[str, Any] = {
@@ -241,7 +241,7 @@ def test_force_becomes_joint_torque_in_an_impedance_task() -> None:
 
 
 def planar_experiment(name: str, trajectory: Any, **controllers: Any) -> Experiment:
-    from tdc_hil.config import ControllersConfig
+    from tdc_hil.config.experiment import ControllersConfig
 
     return Experiment(experiment=ExperimentInfo(task="impedance"), plant=Planar2Config(), trajectory=trajectory,
                       controllers=ControllersConfig(**{name: controllers.get(name, CFGS.get(name))}))
@@ -263,7 +263,7 @@ def test_make_law_takes_the_joints_from_the_plant(name: str) -> None:
 
 
 def test_make_law_refuses_shapes_that_do_not_fit() -> None:
-    from tdc_hil.config import CartesianTdcivfConfig, CircleTrajectory
+    from tdc_hil.config.experiment import CartesianTdcivfConfig, CircleTrajectory
 
     with pytest.raises(ConfigError, match="3 trajectories for 2 joints"):
         make_law("pid", planar_experiment("pid", JointsTrajectory(joints=(HoldTrajectory(),) * 3)))

@@ -12,9 +12,9 @@ import numpy as np
 import pytest
 from conftest import S3, S4
 
-from tdc_hil.bench import run_one
-from tdc_hil.bus import parse_bus_spec
-from tdc_hil.config import load_experiment
+from tdc_hil.config.files import load_experiment
+from tdc_hil.loop.bench import run_one
+from tdc_hil.wire.ports import parse_bus_spec
 
 EMBEDDED = parse_bus_spec(None)
 

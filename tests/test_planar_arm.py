@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 
 from firmware_sim.planar_arm import ForceProfile, Planar2Arm
-from tdc_hil.config import ForceProfileConfig, Planar2Config
-from tdc_hil.kinematics import forward, jacobian, tool_angle
+from tdc_hil.config.experiment import ForceProfileConfig, Planar2Config
+from tdc_hil.laws.kinematics import forward, jacobian, tool_angle
 
 
 def arm(**kw: object) -> Planar2Arm:

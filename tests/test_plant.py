@@ -7,7 +7,7 @@ import math
 import pytest
 
 from firmware_sim.plant import FrictionArm, push_force
-from tdc_hil.config import PlantConfig, PushConfig, WallConfig
+from tdc_hil.config.experiment import PlantConfig, PushConfig, WallConfig
 
 
 def arm(**kw: object) -> FrictionArm:

@@ -20,8 +20,8 @@ import pytest
 import yaml
 from conftest import CAN_CHANNEL, ROOT, S4, cli_json, socketcan_skip_reason
 
-from tdc_hil.bus import open_bus, parse_bus_spec
-from tdc_hil.frames import Codec, Control, DriveFault, DriveState, Encoder, FaultCode, Function
+from tdc_hil.wire.frames import Codec, Control, DriveFault, DriveState, Encoder, FaultCode, Function
+from tdc_hil.wire.ports import open_bus, parse_bus_spec
 
 _reason = socketcan_skip_reason(CAN_CHANNEL)
 pytestmark = [pytest.mark.socketcan, pytest.mark.skipif(_reason is not None, reason=_reason or "")]
@@ -131,7 +131,7 @@ def test_the_watchdog_takes_torque_off_when_commands_stop(tmp_path: Path) -> Non
 def test_replay_of_a_log_onto_vcan0_is_received_frame_for_frame(tmp_path: Path) -> None:
     run = cli_json("run", "-e", str(S4), "-c", "pid", "--out", str(tmp_path), "--set", "experiment.duration=0.3")
     log = run["runs"][0]["mcap"]
-    from tdc_hil.logfile import read_log
+    from tdc_hil.logs.reader import read_log
 
     expected = [(f["id"], bytes(f["data"])) for f in sorted(read_log(log).frames, key=lambda f: f["ts_ns"])]
     received: list[tuple[int, bytes]] = []

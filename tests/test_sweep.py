@@ -149,8 +149,8 @@ def test_progress_is_one_line_per_case_without_a_terminal(docs: dict[str, dict])
 
 # ----------------------------------------------------------------------------- the report
 def test_every_png_has_labelled_axes_with_units_and_a_legend(docs: dict[str, dict], out: Path) -> None:
-    from tdc_hil import report
-    from tdc_hil.figures import axes_problems
+    from tdc_hil.study import report
+    from tdc_hil.study.figures import axes_problems
 
     expected = {"fig4_coulomb": {"errors", "metrics"}, "fig4_viscous": {"errors", "metrics"},
                 "fig6_gamma": {"errors", "metrics"}, "fig7_ivf": {"errors", "metrics", "ivf"},
@@ -166,7 +166,7 @@ def test_every_png_has_labelled_axes_with_units_and_a_legend(docs: dict[str, dic
         assert {png for _, png, _, _ in built} == pngs
         for _, png, _, fig in built:
             assert fig.get_axes() and axes_problems(fig) == [], (png, axes_problems(fig))
-    for module in (report, sys.modules["tdc_hil.figures"]):  # the object API only: headless, no pyplot state
+    for module in (report, sys.modules["tdc_hil.study.figures"]):  # the object API only: headless, no pyplot state
         text = Path(module.__file__).read_text()
         assert "matplotlib.pyplot" not in text and "import pyplot" not in text and ".show(" not in text
 
@@ -211,7 +211,7 @@ def test_report_on_a_missing_directory_is_a_one_line_error(tmp_path: Path) -> No
 
 def test_dask_missing_is_a_one_line_user_error(monkeypatch: pytest.MonkeyPatch) -> None:
     from tdc_hil.errors import UserError
-    from tdc_hil.sweep import dask_client
+    from tdc_hil.study.sweep import dask_client
 
     monkeypatch.setitem(sys.modules, "dask.distributed", None)  # import now fails as if not installed
     with pytest.raises(UserError, match="not installed"):
@@ -226,8 +226,8 @@ def test_concurrent_cases_on_a_real_bus_are_refused() -> None:
 
 # ----------------------------------------------------------------------------- unit pieces
 def test_case_names_and_hashes() -> None:
-    from tdc_hil.config import load_experiment
-    from tdc_hil.sweep import case_hash, case_name
+    from tdc_hil.config.files import load_experiment
+    from tdc_hil.study.sweep import case_hash, case_name
 
     assert case_name("plant.coulomb", 20, "ifbic") == "coulomb=20_ifbic"
     assert case_name("plant.coulomb", 20.0, "ifbic") == "coulomb=20_ifbic"

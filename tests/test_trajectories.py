@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from tdc_hil.trajectories import Eq33, Hold, QuinticSegments
+from tdc_hil.laws.trajectories import Eq33, Hold, QuinticSegments
 
 
 def numeric(traj, t: float, h: float = 1e-5) -> tuple[float, float]:  # type: ignore[no-untyped-def]

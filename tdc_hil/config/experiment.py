@@ -1,0 +1,456 @@
+"""Experiment configuration: YAML -> validated, frozen objects.
+
+An experiment file has the sections ``experiment``, ``plant``, ``drive``, ``trajectory``,
+``controllers`` and optionally ``runtime`` and ``sweep``. The plant and drive sections are what the
+simulated drive process needs; the rest is the controller side. Reading files is
+:mod:`tdc_hil.config.files`; ``--set`` paths are :mod:`tdc_hil.config.paths`.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+from typing import Any, Literal
+
+from tdc_hil.config.schema import to_plain
+from tdc_hil.errors import ConfigError
+
+JOINT_CONTROLLERS = ("pid", "afc", "ifbic", "tdcivf")
+CARTESIAN_CONTROLLERS = ("cartesian_ifbic", "cartesian_tdcivf")
+CONTROLLER_NAMES = JOINT_CONTROLLERS + CARTESIAN_CONTROLLERS
+
+PerJoint = float | tuple[float, ...]
+"""One value for every joint, or one per joint."""
+
+
+def _m(doc: str = "", unit: str = "", **bounds: float) -> dict[str, Any]:
+    return {"doc": doc, "unit": unit, **bounds}
+
+
+# --------------------------------------------------------------------------------------- plant
+@dataclass(frozen=True)
+class WallConfig:
+    """Unilateral stiff environment (section 3): pushes back only when ``theta > position``."""
+
+    position: float = field(default=0.2, metadata=_m("wall location theta_e", "rad"))
+    stiffness: float = field(default=12000.0, metadata=_m("K_e", "Nm/rad", ge=0))
+    damping: float = field(default=0.40, metadata=_m("B_e", "Nms/rad", ge=0))
+
+
+@dataclass(frozen=True)
+class PushConfig:
+    """External push on the tip, perpendicular to the link (positive along +theta).
+
+    ``step``: ``amplitude`` from ``start`` on; ``pulse``: ``amplitude`` during ``duration``;
+    ``sine``: ``amplitude*sin(2 pi frequency (t-start))`` during ``duration``;
+    ``half_sine``: one smooth bump ``amplitude*sin(pi (t-start)/duration)``.
+    """
+
+    shape: Literal["step", "pulse", "sine", "half_sine"] = "pulse"
+    start: float = field(default=1.0, metadata=_m("", "s", ge=0))
+    duration: float = field(default=1.0, metadata=_m("", "s", gt=0))
+    amplitude: float = field(default=10.0, metadata=_m("tip force", "N"))
+    frequency: float = field(default=1.0, metadata=_m("", "Hz", gt=0))
+
+
+@dataclass(frozen=True)
+class PlantConfig:
+    """One rigid link with gravity, a disturbance spring, friction, a wall and a push (eqs. 26-30)."""
+
+    kind: Literal["link"] = "link"
+    inertia: float = field(default=1.0, metadata=_m("I, total inertia about the joint", "kg m^2", gt=0))
+    mass: float = field(default=8.163, metadata=_m("m", "kg", ge=0))
+    length: float = field(default=0.35, metadata=_m("l, joint to centre of mass and to the tip", "m", gt=0))
+    gravity: float = field(default=9.8, metadata=_m("g", "m/s^2", ge=0))
+    spring: float = field(default=10.0, metadata=_m("K_disturbance", "Nm/rad", ge=0))
+    viscous: float = field(default=10.0, metadata=_m("C_v", "Nms/rad", ge=0))
+    coulomb: float = field(default=20.0, metadata=_m("C_c", "Nm", ge=0))
+    stiction: float | None = field(
+        default=None, metadata=_m("break-away torque F_s (null: equal to C_c)", "Nm", ge=0)
+    )
+    stribeck_velocity: float = field(
+        default=0.0, metadata=_m("Stribeck velocity v_s (0: no Stribeck curve)", "rad/s", ge=0)
+    )
+    initial_position: float = field(default=0.0, metadata=_m("", "rad"))
+    initial_velocity: float = field(default=0.0, metadata=_m("", "rad/s"))
+    substep_hz: float = field(default=10000.0, metadata=_m("internal integration rate", "Hz", gt=0))
+    wall: WallConfig | None = None
+    push: PushConfig | None = None
+
+    def __post_init__(self) -> None:
+        if self.stiction is not None and self.stiction < self.coulomb:
+            raise ValueError(f"stiction ({self.stiction}) must be >= coulomb ({self.coulomb})")
+
+    @property
+    def breakaway(self) -> float:
+        return self.coulomb if self.stiction is None else self.stiction
+
+    @property
+    def joints(self) -> int:
+        return 1
+
+
+@dataclass(frozen=True)
+class ForceProfileConfig:
+    """A person's push on the end effector: a force along ``direction`` (base frame; normalised),
+    piecewise linear through ``points`` = [[t, F], ...] (s, N), zero outside them."""
+
+    direction: tuple[float, float] = (0.0, 1.0)
+    points: tuple[tuple[float, float], ...] = ()
+
+    def __post_init__(self) -> None:
+        if self.direction[0] == 0.0 and self.direction[1] == 0.0:
+            raise ValueError("direction must not be the zero vector")
+        times = [p[0] for p in self.points]
+        if any(b < a for a, b in zip(times, times[1:])):
+            raise ValueError("points must be in time order")
+
+
+@dataclass(frozen=True)
+class Planar2Config:
+    """The 2-DOF planar (SCARA-type) arm of sections 5-6: M(th) thdd + V(th, thd) + G(th), joint friction.
+
+    Link i has length ``link_lengths[i]``, mass ``masses[i]`` at ``com[i]`` from its joint and inertia
+    ``inertias[i]`` about its centre of mass. ``gravity`` acts along -y of the plane (0 for a horizontal
+    SCARA). Each joint has the single link's friction model (viscous, Coulomb, Karnopp stiction).
+    """
+
+    kind: Literal["planar2"] = "planar2"
+    link_lengths: tuple[float, float] = (0.4, 0.3)
+    masses: tuple[float, float] = (8.0, 4.0)
+    com: tuple[float, float] = (0.2, 0.15)
+    inertias: tuple[float, float] = (0.11, 0.03)
+    gravity: float = field(default=0.0, metadata=_m("", "m/s^2", ge=0))
+    viscous: tuple[float, float] = (4.0, 2.0)
+    coulomb: tuple[float, float] = (6.0, 3.0)
+    stiction: tuple[float, float] | None = None
+    initial_position: tuple[float, float] = (-0.115871, 1.845055)  # the default circle's start (0.35, 0.25) m, elbow up
+    substep_hz: float = field(default=10000.0, metadata=_m("internal integration rate", "Hz", gt=0))
+    human: ForceProfileConfig | None = None
+
+    def __post_init__(self) -> None:
+        for name in ("link_lengths", "masses", "com", "inertias"):
+            if any(v <= 0 for v in getattr(self, name)):
+                raise ValueError(f"{name} must be > 0")
+        for name in ("viscous", "coulomb"):
+            if any(v < 0 for v in getattr(self, name)):
+                raise ValueError(f"{name} must be >= 0")
+        if self.stiction is not None and any(s < c for s, c in zip(self.stiction, self.coulomb)):
+            raise ValueError("stiction must be >= coulomb on each joint")
+
+    @property
+    def joints(self) -> int:
+        return 2
+
+    @property
+    def breakaway(self) -> tuple[float, float]:
+        return self.coulomb if self.stiction is None else self.stiction
+
+# --------------------------------------------------------------------------------------- drive
+@dataclass(frozen=True)
+class FtSensorConfig:
+    """Force/torque sensor at the tip (JR3/ATI style): seeded Gaussian noise, bias, quantisation."""
+
+    node_id: int = field(default=0x10, metadata=_m("CAN node id of the sensor", ge=1, le=0x1F))
+    force_noise: float = field(default=0.05, metadata=_m("noise standard deviation", "N", ge=0))
+    torque_noise: float = field(default=0.002, metadata=_m("noise standard deviation", "Nm", ge=0))
+    force_bias: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    torque_bias: tuple[float, float, float] = (0.0, 0.0, 0.0)
+
+
+@dataclass(frozen=True)
+class FaultInjectionConfig:
+    """Drive-side fault injection for tests: drop or delay replies (seeded)."""
+
+    drop_pct: float = field(default=0.0, metadata=_m("replies dropped", "%", ge=0, le=100))
+    delay_pct: float = field(default=0.0, metadata=_m("replies delayed", "%", ge=0, le=100))
+    delay: float = field(default=0.002, metadata=_m("delay of a delayed reply", "s", ge=0))
+    seed: int = 12345
+
+
+@dataclass(frozen=True)
+class DriveConfig:
+    """The simulated servo drive: limits, watchdog, encoder and F/T models."""
+
+    node_id: int = field(default=1, metadata=_m("CAN node id", ge=1, le=0x0F))
+    torque_limit: float = field(default=300.0, metadata=_m("saturation of the applied torque", "Nm", gt=0))
+    position_limits: tuple[float, float] = (-3.0, 3.0)
+    velocity_limit: float = field(
+        default=10.0, metadata=_m("overspeed trip: a joint faster than this faults the drive (the paper's runs "
+                                  "peak at 0.62 rad/s, the 2-DOF cooperation at 1.19)", "rad/s", gt=0))
+    watchdog_periods: int = field(default=100, metadata=_m("command timeout in control periods", ge=1))
+    encoder_counts_per_rev: int = field(default=1 << 20, metadata=_m("", "counts/rev", ge=16, le=1 << 24))
+    brake_when_disabled: bool = True
+    heartbeat_interval: float = field(default=0.1, metadata=_m("", "s", gt=0))
+    ft_sensor: FtSensorConfig = FtSensorConfig()
+    faults: FaultInjectionConfig = FaultInjectionConfig()
+
+    def __post_init__(self) -> None:
+        lo, hi = self.position_limits
+        if not lo < hi:
+            raise ValueError(f"position_limits must be [low, high] with low < high, got {list(self.position_limits)}")
+
+
+# ---------------------------------------------------------------------------------- trajectory
+@dataclass(frozen=True)
+class Eq33Trajectory:
+    """theta_d = A [1 - exp(-w t)] sin(w t), w = 2 pi / p (eq. 33)."""
+
+    kind: Literal["eq33"] = "eq33"
+    amplitude: float = field(default=0.15, metadata=_m("A", "rad"))
+    period: float = field(default=5.0, metadata=_m("p", "s", gt=0))
+
+
+@dataclass(frozen=True)
+class QuinticTrajectory:
+    """Quintic point-to-point segments with zero velocity and acceleration at every point (Table 1)."""
+
+    kind: Literal["quintic"] = "quintic"
+    points: tuple[float, ...] = (0.0, 0.1, -0.1, 0.1, -0.1, 0.1, -0.1, 0.0, 0.0)
+    segment_duration: float = field(default=0.75, metadata=_m("each segment's duration", "s", gt=0))
+
+    def __post_init__(self) -> None:
+        if len(self.points) < 2:
+            raise ValueError("points must have at least two positions")
+
+
+@dataclass(frozen=True)
+class HoldTrajectory:
+    """Hold one position."""
+
+    kind: Literal["hold"] = "hold"
+    position: float = field(default=0.0, metadata=_m("", "rad"))
+
+
+@dataclass(frozen=True)
+class CircleTrajectory:
+    """A Cartesian circle (section 6): one revolution in ``duration`` with a rest-to-rest quintic phase
+    profile, from ``start_angle`` (rad, from +x), then holding the end point."""
+
+    kind: Literal["circle"] = "circle"
+    center: tuple[float, float] = (0.35, 0.35)
+    radius: float = field(default=0.1, metadata=_m("", "m", gt=0))
+    duration: float = field(default=4.0, metadata=_m("one revolution", "s", gt=0))
+    start_angle: float = field(default=-1.5707963267948966, metadata=_m("", "rad"))
+
+
+JointTrajectory = Eq33Trajectory | QuinticTrajectory | HoldTrajectory
+
+
+@dataclass(frozen=True)
+class JointsTrajectory:
+    """One joint-space trajectory per joint (n-joint joint-space laws)."""
+
+    kind: Literal["joints"] = "joints"
+    joints: tuple[JointTrajectory, ...] = ()
+
+    def __post_init__(self) -> None:
+        if not self.joints:
+            raise ValueError("joints must list one trajectory per joint")
+
+
+TrajectoryConfig = Eq33Trajectory | QuinticTrajectory | HoldTrajectory | CircleTrajectory | JointsTrajectory
+
+
+# --------------------------------------------------------------------------------- controllers
+@dataclass(frozen=True)
+class PidConfig:
+    """u = K (e + T_D de/dt + (1/T_I) int e dt), eq. (38). ``ti: null`` disables the integral."""
+
+    k: PerJoint = field(default=1000.0, metadata=_m("K", "Nm/rad", gt=0))
+    td: PerJoint = field(default=0.05, metadata=_m("T_D", "s", ge=0))
+    ti: PerJoint | None = field(default=0.2, metadata=_m("T_I", "s", gt=0))
+
+
+@dataclass(frozen=True)
+class AfcConfig(PidConfig):
+    """PID plus adaptive friction compensation (section 4.1, eqs. 35-37)."""
+
+    eta: float = field(default=0.001, metadata=_m("learning rate", ge=0))
+    alpha: float = field(default=0.7, metadata=_m("momentum", ge=0, lt=1))
+    degree: int = field(default=1, metadata=_m("polynomial degree h", ge=0, le=6))
+    velocity_source: Literal["measured", "desired"] = "measured"
+    estimate_limit: float | None = field(
+        default=None, metadata=_m("bound on |friction estimate| with conditional adaptation (null: unbounded, "
+                                  "as in the chapter)", "Nm", gt=0))
+
+
+@dataclass(frozen=True)
+class ImpedanceConfig:
+    """Target impedance (eq. 9): either ``md``, ``bd``, ``kd`` or ``omega_d`` and ``zeta`` (eq. 43, Md = 1)."""
+
+    mbar: PerJoint = field(default=0.1, metadata=_m("Mbar, the TDE's constant inertia", "kg m^2", gt=0))
+    md: PerJoint | None = field(default=None, metadata=_m("M_d", "kg m^2", gt=0))
+    bd: PerJoint | None = field(default=None, metadata=_m("B_d", "Nms/rad", ge=0))
+    kd: PerJoint | None = field(default=None, metadata=_m("K_d", "Nm/rad", ge=0))
+    omega_d: PerJoint | None = field(default=None, metadata=_m("omega_d", "rad/s", gt=0))
+    zeta: PerJoint | None = field(default=None, metadata=_m("zeta", "", ge=0))
+
+    def __post_init__(self) -> None:
+        explicit = [v is not None for v in (self.md, self.bd, self.kd)]
+        natural = [v is not None for v in (self.omega_d, self.zeta)]
+        if any(natural) and any(explicit):
+            raise ValueError("give either md/bd/kd or omega_d/zeta, not both")
+        if any(natural) and not all(natural):
+            raise ValueError("omega_d and zeta go together")
+        if any(explicit) and not all(explicit):
+            raise ValueError("md, bd and kd go together")
+        if not any(natural) and not any(explicit):
+            raise ValueError("the target impedance needs md/bd/kd or omega_d/zeta")
+
+
+@dataclass(frozen=True)
+class IfbicConfig(ImpedanceConfig):
+    """IFBIC, eq. (25): TDE plus target impedance injection (TDCIVF with Gamma = 0)."""
+
+
+@dataclass(frozen=True)
+class TdcivfConfig(ImpedanceConfig):
+    """TDCIVF, eqs. (18), (22)-(24) and the motion form (39)-(40)."""
+
+    gamma: PerJoint = field(default=50.0, metadata=_m("Gamma, the IVF gain", "1/s", ge=0))
+
+
+@dataclass(frozen=True)
+class CartesianImpedanceConfig:
+    """Cartesian target impedance (eq. 57) and the TDE's constant joint inertia Mbar (eq. 53).
+
+    ``mass`` and ``stiffness`` are the diagonals of M_xd and K_xd; B_xd = 2 zeta sqrt(M_xd K_xd) per
+    axis with ``zeta_free`` in free space and ``zeta_contact`` once the measured force exceeds
+    ``contact_threshold`` (and until it has stayed below it for ``contact_release``).
+    """
+
+    mbar: PerJoint = field(default=(0.1, 0.05), metadata=_m("Mbar, constant joint inertia (diagonal)", "kg m^2", gt=0))
+    mass: tuple[float, float] = (20.0, 20.0)
+    stiffness: tuple[float, float] = (2000.0, 500.0)
+    zeta_free: float = field(default=1.0, metadata=_m("", "", ge=0))
+    zeta_contact: float = field(default=6.0, metadata=_m("", "", ge=0))
+    contact_threshold: float = field(default=2.0, metadata=_m("|F_s| that means contact", "N", gt=0))
+    contact_release: float = field(default=0.5, metadata=_m("", "s", ge=0))
+
+    def __post_init__(self) -> None:
+        if any(v <= 0 for v in self.mass) or any(v < 0 for v in self.stiffness):
+            raise ValueError("mass must be > 0 and stiffness >= 0 on each axis")
+
+
+@dataclass(frozen=True)
+class CartesianIfbicConfig(CartesianImpedanceConfig):
+    """Cartesian IFBIC: eq. (65) with Gamma = 0."""
+
+
+@dataclass(frozen=True)
+class CartesianTdcivfConfig(CartesianImpedanceConfig):
+    """Cartesian TDCIVF, eqs. (58)-(65)."""
+
+    gamma: PerJoint = field(default=50.0, metadata=_m("Gamma, the IVF gain (per Cartesian axis)", "1/s", ge=0))
+
+
+@dataclass(frozen=True)
+class ControllersConfig:
+    pid: PidConfig | None = None
+    afc: AfcConfig | None = None
+    ifbic: IfbicConfig | None = None
+    tdcivf: TdcivfConfig | None = None
+    cartesian_ifbic: CartesianIfbicConfig | None = None
+    cartesian_tdcivf: CartesianTdcivfConfig | None = None
+
+
+# ------------------------------------------------------------------------------------ the rest
+@dataclass(frozen=True)
+class ExperimentInfo:
+    name: str = "experiment"
+    description: str = ""
+    duration: float = field(default=6.0, metadata=_m("run length", "s", gt=0))
+    rate_hz: float = field(default=1000.0, metadata=_m("control rate", "Hz", gt=0, le=20000))
+    seed: int = 1
+    task: Literal["motion", "impedance"] = "motion"
+    command_limit: float = field(default=250.0, metadata=_m("controller-side torque clamp", "Nm", gt=0))
+    controllers: tuple[str, ...] = ()
+
+    def __post_init__(self) -> None:
+        for name in self.controllers:
+            if name not in CONTROLLER_NAMES:
+                raise ValueError(f"controllers: unknown controller {name!r} (known: {', '.join(CONTROLLER_NAMES)})")
+
+
+@dataclass(frozen=True)
+class RuntimeConfig:
+    """How the controller process runs its loop and when it gives up."""
+
+    spin: float = field(default=0.0002, metadata=_m("sleep until this long before a deadline, then spin", "s", ge=0))
+    reply_timeout: float = field(
+        default=0.0008, metadata=_m("realtime: wait this long for a reply before the tick goes on without it", "s", gt=0)
+    )
+    lockstep_timeout: float = field(default=0.25, metadata=_m("lockstep: a reply later than this is lost", "s", gt=0))
+    max_missed_replies: int | None = field(
+        default=None, metadata=_m("consecutive missed replies before abort (null: 10 ms worth)", ge=1)
+    )
+    handshake_timeout: float = field(default=10.0, metadata=_m("wait for the drive's heartbeat", "s", gt=0))
+    drive_start_timeout: float = field(
+        default=120.0, metadata=_m("a spawned drive: wait this long for its process to open the bus (then the "
+                                   "handshake timeout runs)", "s", gt=0))
+    realtime_priority: int = field(default=50, metadata=_m("SCHED_FIFO priority when permitted (0: off)", ge=0, le=99))
+    cpu: int | None = field(default=None, metadata=_m("pin the loop to this CPU", ge=0))
+
+
+@dataclass(frozen=True)
+class SweepConfig:
+    """Cases of a study: one run per (value, controller); ``parameter`` is a ``--set`` path."""
+
+    parameter: str | None = None
+    values: tuple[Any, ...] = ()
+    controllers: tuple[str, ...] = ()
+    figure: str = ""
+
+    def __post_init__(self) -> None:
+        if (self.parameter is None) != (len(self.values) == 0):
+            raise ValueError("parameter and values go together")
+
+
+@dataclass(frozen=True)
+class Experiment:
+    """One experiment file, validated."""
+
+    experiment: ExperimentInfo = ExperimentInfo()
+    plant: PlantConfig | Planar2Config = PlantConfig()
+    drive: DriveConfig = DriveConfig()
+    trajectory: TrajectoryConfig = Eq33Trajectory()  # type: ignore[assignment]
+    controllers: ControllersConfig = ControllersConfig()
+    runtime: RuntimeConfig = RuntimeConfig()
+    sweep: SweepConfig | None = None
+
+    @property
+    def period(self) -> float:
+        return 1.0 / self.experiment.rate_hz
+
+    @property
+    def ticks(self) -> int:
+        return int(round(self.experiment.duration * self.experiment.rate_hz))
+
+    @property
+    def max_missed_replies(self) -> int:
+        n = self.runtime.max_missed_replies
+        return n if n is not None else max(1, int(round(0.010 * self.experiment.rate_hz)))
+
+    def controller(self, name: str) -> Any:
+        cfg = getattr(self.controllers, name, None)
+        if cfg is None:
+            raise ConfigError(f"controller {name!r} has no settings in this experiment (controllers.{name})")
+        return cfg
+
+    def to_dict(self) -> dict[str, Any]:
+        return to_plain(self)  # type: ignore[no-any-return]
+
+
+@dataclass(frozen=True)
+class DrivePlantFile:
+    """What ``python -m firmware_sim --plant FILE`` reads: the plant and drive sections (and a seed)."""
+
+    plant: PlantConfig | Planar2Config = PlantConfig()
+    drive: DriveConfig = DriveConfig()
+    seed: int = 1
+    rate_hz: float = field(default=1000.0, metadata=_m("the controller's rate (for the watchdog)", "Hz", gt=0))
+
+
+def replace(obj: Any, **changes: Any) -> Any:
+    return dataclasses.replace(obj, **changes)

@@ -1,0 +1,128 @@
+"""A run's CAN frames out to the usual log formats, through python-can's own writers and readers.
+
+With :mod:`tdc_hil.wire.ports` this is the only module that imports python-can. ``export_frames`` turns
+every frame of an MCAP log (``/can/frames``) into a :class:`can.Message` and hands it to
+python-can's writer for the format; ``read_frames`` reads any of them back with python-can's readers.
+
+Frames are written in timestamp order (a stable sort of the log's frames): the log keeps them in
+the order the controller handled them, which can be up to a tick out of order, and python-can's
+writers do not tolerate that -- :class:`can.ASCWriter` writes an *absolute* timestamp for a frame
+earlier than the first one, :class:`can.BLFWriter` clamps it to the start, and
+:class:`can.CanutilsLogWriter` repeats the previous timestamp.
+
+What each format keeps (python-can 4.6):
+
+=======  ==========================================  =========  ============================
+format   timestamps                                  direction  notes
+=======  ==========================================  =========  ============================
+asc      relative to the first frame, 1 us           Tx/Rx      error frames lose id and data
+         (the reader returns them from 0.0 unless
+         ``relative_timestamp=False``; the absolute
+         start is the local time truncated to ms)
+blf      absolute, ns offsets from a start           Tx/Rx
+         truncated to the ms
+log      absolute, 1 us (``%f``)                     T/R        candump -L; error frames lose
+                                                                id and data
+csv      absolute, full float (``repr``)             no         every frame reads back as rx
+=======  ==========================================  =========  ============================
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import can
+
+from tdc_hil.errors import UserError, output_file
+from tdc_hil.logs.reader import read_log
+
+EXPORT_FORMATS = ("asc", "blf", "log", "csv")
+DIRECTIONS = ("tx", "rx", "both")
+CHANNEL = "can0"
+"""The channel every exported frame carries: candump's interface name for ``.log``; ASC and BLF
+number channels from 1 and python-can maps ``can0`` to their channel 1 (and back to 0 on reading)."""
+
+_WRITERS: dict[str, Any] = {
+    "asc": lambda path: can.ASCWriter(path, channel=1),
+    "blf": lambda path: can.BLFWriter(path, channel=1),
+    "log": lambda path: can.CanutilsLogWriter(path, channel=CHANNEL),
+    "csv": lambda path: can.CSVWriter(path),
+}
+_READERS: dict[str, Any] = {
+    "asc": can.ASCReader,
+    "blf": can.BLFReader,
+    "log": can.CanutilsLogReader,
+    "csv": can.CSVReader,
+}
+
+
+def _check_format(fmt: str) -> str:
+    f = str(fmt).lower().lstrip(".")
+    if f not in EXPORT_FORMATS:
+        raise UserError(f"unknown export format {fmt!r} (known: {', '.join(EXPORT_FORMATS)})")
+    return f
+
+
+def frame_to_message(frame: dict[str, Any], channel: str = CHANNEL) -> can.Message:
+    """One frame of :func:`tdc_hil.logs.reader.read_log` as a python-can message."""
+    rtr = bool(frame["is_rtr"])
+    data = b"" if rtr else bytes(frame["data"])
+    return can.Message(
+        timestamp=frame["ts_ns"] / 1e9,
+        arbitration_id=int(frame["id"]),
+        is_extended_id=bool(frame["is_extended"]),
+        is_remote_frame=rtr,
+        is_error_frame=bool(frame["is_error"]),
+        dlc=int(frame["dlc"]),
+        data=data,
+        is_rx=frame["direction"] == "rx",
+        channel=channel,
+        check=False,
+    )
+
+
+def export_frames(log_path: str, fmt: str, out_path: str, direction: str = "both") -> int:
+    """Write the frames of ``log_path`` (``tx``, ``rx`` or ``both``) to ``out_path`` as ``fmt``.
+
+    Returns the number of frames written. The file is written in ``fmt`` whatever its suffix, but
+    :func:`read_frames` (python-can's ``LogReader``) goes by the suffix unless told the format.
+    """
+    f = _check_format(fmt)
+    if direction not in DIRECTIONS:
+        raise UserError(f"unknown direction {direction!r} (known: {', '.join(DIRECTIONS)})")
+    out = output_file(out_path)
+    log = read_log(log_path, frames=True)
+    frames = [fr for fr in log.frames if direction == "both" or fr["direction"] == direction]
+    frames.sort(key=lambda fr: fr["ts_ns"])  # stable: ties keep the log's order
+    try:
+        writer = _WRITERS[f](str(out))
+    except OSError as exc:
+        raise UserError(f"{out_path}: cannot write: {exc.strerror or exc}") from exc
+    try:
+        with writer:
+            for fr in frames:
+                writer.on_message_received(frame_to_message(fr))
+    except OSError as exc:
+        raise UserError(f"{out_path}: write failed: {exc.strerror or exc}") from exc
+    return len(frames)
+
+
+def read_frames(path: str, fmt: str | None = None) -> list[can.Message]:
+    """Every message of a CAN log file, read by python-can (``can.LogReader`` by suffix, or ``fmt``)."""
+    p = Path(path)
+    if not p.is_file():
+        raise UserError(f"{path}: no such file")
+    try:
+        reader = _READERS[_check_format(fmt)](str(p)) if fmt is not None else can.LogReader(str(p))
+    except ValueError as exc:
+        raise UserError(f"{path}: {exc}") from exc
+    except OSError as exc:
+        raise UserError(f"{path}: cannot open: {exc.strerror or exc}") from exc
+    try:
+        with reader:
+            return list(reader)
+    except (ValueError, OSError, UnicodeDecodeError) as exc:
+        raise UserError(f"{path}: not a readable CAN log: {exc}") from exc
+    except Exception as exc:  # noqa: BLE001 - BLFParseError, struct.error...: report, don't crash
+        raise UserError(f"{path}: not a readable CAN log: {type(exc).__name__}: {exc}") from exc

@@ -1,0 +1,79 @@
+"""``tdc-hil info LOG``: what a log holds, from the file itself (works on truncated files too)."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from tdc_hil.logs.metrics import error_metrics, error_unit, percentiles_us, tracking
+from tdc_hil.logs.reader import read_log
+from tdc_hil.logs.writer import FRAMES_TOPIC, TICK_TOPIC
+
+
+def log_info(path: str) -> dict[str, Any]:
+    log = read_log(path, frames=True)
+    run = log.run
+    ticks = log.ticks.shape[0]
+    t = log.column("t") if ticks else np.zeros(0)
+    rate = float(run.get("rate_hz", "0") or 0)
+    period = 1.0 / rate if rate > 0 else 0.0
+    rtt = log.column("rtt") if ticks else np.zeros(0)
+    lateness = log.column("lateness") if ticks else np.zeros(0)
+    realtime = run.get("mode") == "realtime"
+    summary = log.summary
+    out: dict[str, Any] = {
+        "mcap": path,
+        "controller": log.controller,
+        "experiment": log.experiment,
+        "mode": run.get("mode"),
+        "bus": run.get("bus"),
+        "start_time": run.get("start_time"),
+        "seed": run.get("seed"),
+        "drive_pid": run.get("drive_pid") or None,
+        "ticks": int(ticks),
+        "ticks_planned": int(run.get("ticks_planned", "0") or 0),
+        "duration_s": round(float(t[-1]) + period, 6) if ticks else 0.0,
+        "complete": not log.truncated,
+        "truncated": log.truncated,
+        "fault": log.fault,
+        "topics": {TICK_TOPIC: int(ticks), FRAMES_TOPIC: len(log.frames)},
+        "frames": {"tx": sum(1 for f in log.frames if f["direction"] == "tx"),
+                   "rx": sum(1 for f in log.frames if f["direction"] == "rx")},
+        "timing": {
+            "lateness_us": percentiles_us(lateness) if realtime else {"p50": None, "p99": None, "max": None},
+            "rtt_us": percentiles_us(rtt),
+            "lost_replies": int(np.isnan(rtt).sum()),
+        },
+        **error_metrics(log.column("error") if ticks else [], error_unit(log.controller)),
+        "metadata": sorted(log.metadata),
+        "versions": {k[len("version_"):]: v for k, v in run.items() if k.startswith("version_")},
+    }
+    if summary is not None:
+        out["summary"] = {k: summary.get(k) for k in ("timing", "frames", "bus_load_pct") if k in summary}
+    if log.truncated:
+        out["problem"] = log.problem
+    return out
+
+
+def render_info(info: dict[str, Any]) -> str:
+    lines = [
+        f"log         {info['mcap']}",
+        f"controller  {info['controller']}   experiment {info['experiment']}   mode {info['mode']}   bus {info['bus']}",
+        f"started     {info['start_time']}   seed {info['seed']}   drive pid {info['drive_pid']}",
+        f"ticks       {info['ticks']} of {info['ticks_planned']} planned, {info['duration_s']:.3f} s"
+        + ("" if info["complete"] else "   (file truncated: recovered what was complete)"),
+    ]
+    mx, mean, rms, unit = tracking(info)
+    if mx is not None:
+        lines.append(f"error       max {mx:.6f} {unit}   mean {mean:.6f} {unit}   rms {rms:.6f} {unit}")
+    t = info["timing"]
+    late = t["lateness_us"]
+    lines.append(f"timing      lateness p50/p99/max {late['p50']}/{late['p99']}/{late['max']} us   rtt p50/p99/max "
+                 f"{t['rtt_us']['p50']}/{t['rtt_us']['p99']}/{t['rtt_us']['max']} us   lost {t['lost_replies']}")
+    lines.append("topics      " + "   ".join(f"{k}: {v}" for k, v in info["topics"].items())
+                 + f"   (frames tx {info['frames']['tx']}, rx {info['frames']['rx']})")
+    lines.append("metadata    " + ", ".join(info["metadata"]))
+    if info["fault"]:
+        lines.append(f"fault       {info['fault'].get('message', info['fault'])}")
+    return "\n".join(lines)

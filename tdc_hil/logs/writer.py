@@ -1,0 +1,259 @@
+"""Every tick and every frame to MCAP, written by a separate process, off the real-time path.
+
+The loop's side (:class:`McapSink`) packs each frame and each finished tick into a few bytes and
+writes them, once per tick, to a pipe; a writer process (``python -m tdc_hil.logs.writer``) turns them
+into MCAP. Nothing in the loop encodes, compresses or touches the disk, and the writer never holds
+the loop's GIL. When the controller dies (even SIGKILL) the writer sees end-of-file on the pipe and
+finishes the file properly; if the writer itself is killed, zstd chunks of ``CHUNK_SIZE`` bytes
+(about 0.3 s of a 1 kHz run) and the 256 KiB pipe bound what is lost, and ``tdc-hil info`` recovers the rest.
+
+Topics (ROS 2 message definitions, CDR encoded, so Foxglove plots every field with no schema work):
+
+* ``/tdc_hil/tick`` (``tdc_hil/msg/Tick``): one flat message per tick, every field float64;
+* ``/can/frames`` (``can_msgs/msg/Frame``): every frame in both directions; ``header.stamp`` is the
+  frame's timestamp and ``header.frame_id`` its direction as seen by the controller, ``tx`` or ``rx``;
+* metadata ``run`` (resolved config, versions, host, bus, mode, seed, start time, drive pid),
+  ``summary`` (the run's result) and ``fault`` (only when the bench failed safe).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import struct
+import subprocess
+import sys
+import time
+from collections.abc import Sequence
+from typing import IO, Any
+
+TICK_TOPIC = "/tdc_hil/tick"
+FRAMES_TOPIC = "/can/frames"
+TICK_SCHEMA = "tdc_hil/msg/Tick"
+FRAME_SCHEMA = "can_msgs/msg/Frame"
+CHUNK_SIZE = 128 * 1024  # ~0.3 s of a 1 kHz run: what a writer crash can lose, at most
+CDR_LE = b"\x00\x01\x00\x00"
+
+FRAME_MSG = """std_msgs/Header header
+uint32 id
+bool is_rtr
+bool is_extended
+bool is_error
+uint8 dlc
+uint8[8] data
+================================================================================
+MSG: std_msgs/Header
+builtin_interfaces/Time stamp
+string frame_id
+================================================================================
+MSG: builtin_interfaces/Time
+int32 sec
+uint32 nanosec
+"""
+
+# CDR of can_msgs/Frame with a 2-character frame_id: header(sec, nanosec, len=3, "tx\0", pad),
+# id, is_rtr, is_extended, is_error, dlc, data[8]
+_FRAME_CDR = struct.Struct("<4siII3sxI???B8s")
+EFF, RTR, ERR = 0x80000000, 0x40000000, 0x20000000
+
+# pipe records
+_REC_FRAME = struct.Struct("<cqIB?8s")   # b'F', ts_ns, id (with flags), dlc, is_tx, data
+_REC_TICK_HEAD = struct.Struct("<cq")    # b'T', log_time_ns, then the row's float64s
+_REC_BLOB = struct.Struct("<cI")         # b'H' header / b'M' metadata, then that many JSON bytes
+
+
+def tick_schema(fields: Sequence[str]) -> str:
+    return "".join(f"float64 {name}\n" for name in fields)
+
+
+def frame_cdr(ts_ns: int, fid: int, data: bytes, is_tx: bool) -> bytes:
+    sec, nsec = divmod(ts_ns, 1_000_000_000)
+    return _FRAME_CDR.pack(CDR_LE, sec, nsec, 3, b"tx\0" if is_tx else b"rx\0",
+                           fid & 0x1FFFFFFF, bool(fid & RTR), bool(fid & EFF), bool(fid & ERR),
+                           len(data), data.ljust(8, b"\0")[:8])
+
+
+def decode_frame_cdr(payload: bytes) -> dict[str, Any]:
+    """The inverse of :func:`frame_cdr` (for tdc-hil's own readers; tests use mcap_ros2 instead)."""
+    _, sec, nsec, _, direction, fid, rtr, ext, err, dlc, data = _FRAME_CDR.unpack(payload)
+    return {"ts_ns": sec * 1_000_000_000 + nsec, "direction": direction[:2].decode(), "id": fid,
+            "is_rtr": rtr, "is_extended": ext, "is_error": err, "dlc": dlc, "data": data[:dlc]}
+
+
+# ----------------------------------------------------------------------------------- loop side
+class McapSink:
+    """In the controller process: a frame listener and a tick sink feeding the writer process."""
+
+    def __init__(self, path: str, fields: Sequence[str], metadata: dict[str, str]) -> None:
+        self.path = path
+        self.fields = tuple(fields)
+        self._row = struct.Struct(f"<{len(self.fields)}d")
+        self._buf = bytearray()
+        self.failed: str | None = None
+        self.ticks = 0
+        self.frames = 0
+        self.proc = subprocess.Popen([sys.executable, "-m", "tdc_hil.logs.writer", path],
+                                     stdin=subprocess.PIPE, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+        assert self.proc.stdin is not None
+        self._pipe: IO[bytes] = self.proc.stdin
+        self._fd = self._pipe.fileno()
+        try:  # room for a burst; Linux only
+            import fcntl
+
+            fcntl.fcntl(self._fd, 1031, 256 * 1024)  # F_SETPIPE_SZ: ~0.5 s of ticks at 1 kHz
+        except (ImportError, OSError):
+            pass
+        header = json.dumps({"fields": self.fields, "metadata": metadata}).encode()
+        self._buf += _REC_BLOB.pack(b"H", len(header)) + header
+        self._flush()
+
+    # frame listener(timestamp, id, data, is_tx)
+    def __call__(self, ts: float, fid: int, data: bytes, is_tx: bool) -> None:
+        self._buf += _REC_FRAME.pack(b"F", int(ts * 1e9), fid & 0xFFFFFFFF, len(data), is_tx, data)
+        self.frames += 1
+
+    def tick(self, row: Sequence[float]) -> None:
+        self._buf += _REC_TICK_HEAD.pack(b"T", time.time_ns())
+        self._buf += self._row.pack(*row)
+        self.ticks += 1
+        self._flush()
+
+    def metadata(self, name: str, values: dict[str, str]) -> None:
+        blob = json.dumps({"name": name, "values": values}).encode()
+        self._buf += _REC_BLOB.pack(b"M", len(blob)) + blob
+        self._flush()
+
+    def _flush(self) -> None:
+        if self.failed is not None or not self._buf:
+            return
+        view = memoryview(self._buf)
+        try:
+            while view:
+                n = os.write(self._fd, view)
+                view = view[n:]
+        except OSError as exc:
+            self.failed = f"MCAP writer gone ({exc.strerror or exc})"
+        finally:
+            view.release()
+        self._buf.clear()
+
+    def close(self) -> str | None:
+        """Finish the file; returns an error text if the writer failed."""
+        self._flush()
+        try:
+            _, err = self.proc.communicate(timeout=60)  # closes our end of the pipe: the writer finishes
+        except subprocess.TimeoutExpired:
+            self.proc.kill()
+            _, err = self.proc.communicate()
+        if self.proc.returncode != 0:
+            text = err.decode(errors="replace").strip().splitlines()
+            return self.failed or f"MCAP writer failed: {text[-1] if text else self.proc.returncode}"
+        return self.failed
+
+
+# -------------------------------------------------------------------------------- writer side
+class _Unbuffered:
+    """A file the MCAP writer can use whose every write goes straight to the OS (a crash keeps it)."""
+
+    def __init__(self, path: str) -> None:
+        self.fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o644)
+        self.pos = 0
+
+    def write(self, data: bytes) -> int:
+        view = memoryview(data)
+        while view:
+            n = os.write(self.fd, view)
+            view = view[n:]
+        self.pos += len(data)
+        return len(data)
+
+    def tell(self) -> int:
+        return self.pos
+
+    def flush(self) -> None:
+        pass
+
+    def close(self) -> None:
+        os.close(self.fd)
+
+
+def write_from_stream(path: str, stream: IO[bytes]) -> int:
+    """Read pipe records from ``stream`` until EOF and write them as MCAP to ``path``."""
+    from mcap.writer import CompressionType, Writer
+
+    from tdc_hil import __version__
+
+    out = _Unbuffered(path)
+    writer = Writer(out, chunk_size=CHUNK_SIZE, compression=CompressionType.ZSTD)  # type: ignore[arg-type]
+    writer.start(profile="ros2", library=f"tdc-hil {__version__}")
+    read = stream.read
+    head = read(_REC_BLOB.size)
+    if len(head) < _REC_BLOB.size:
+        writer.finish()
+        out.close()
+        return 1
+    _, n = _REC_BLOB.unpack(head)
+    header = json.loads(read(n))
+    fields = header["fields"]
+    tick_sid = writer.register_schema(TICK_SCHEMA, "ros2msg", tick_schema(fields).encode())
+    frame_sid = writer.register_schema(FRAME_SCHEMA, "ros2msg", FRAME_MSG.encode())
+    tick_cid = writer.register_channel(TICK_TOPIC, "cdr", tick_sid)
+    frame_cid = writer.register_channel(FRAMES_TOPIC, "cdr", frame_sid)
+    writer.add_metadata("run", header["metadata"])
+    row_size = 8 * len(fields)
+    frame_size = _REC_FRAME.size - 1
+    tick_size = _REC_TICK_HEAD.size - 1 + row_size
+    add = writer.add_message
+    seq_t = seq_f = 0
+    while True:
+        kind = read(1)
+        if not kind:
+            break
+        if kind == b"F":
+            body = read(frame_size)
+            if len(body) < frame_size:
+                break
+            _, ts, fid, dlc, is_tx, data = _REC_FRAME.unpack(b"F" + body)
+            add(frame_cid, log_time=ts, publish_time=ts, data=frame_cdr(ts, fid, data[:dlc], is_tx), sequence=seq_f)
+            seq_f += 1
+        elif kind == b"T":
+            body = read(tick_size)
+            if len(body) < tick_size:
+                break
+            (ts,) = struct.unpack_from("<q", body)
+            add(tick_cid, log_time=ts, publish_time=ts, data=CDR_LE + body[8:], sequence=seq_t)
+            seq_t += 1
+        elif kind == b"M":
+            size = read(4)
+            if len(size) < 4:
+                break
+            blob = read(struct.unpack("<I", size)[0])
+            try:
+                meta = json.loads(blob)
+            except ValueError:
+                break
+            writer.add_metadata(meta["name"], {k: str(v) for k, v in meta["values"].items()})
+        else:
+            print(f"tdc_hil.logs.writer: bad record {kind!r}; finishing the file", file=sys.stderr)
+            break
+    cpu = time.process_time()
+    writer.add_metadata("writer", {"ticks": str(seq_t), "frames": str(seq_f), "cpu_s": f"{cpu:.4f}",
+                                   "chunk_size": str(CHUNK_SIZE), "compression": "zstd"})
+    writer.finish()
+    out.close()
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    import signal
+
+    args = sys.argv[1:] if argv is None else argv
+    # the controller's SIGINT/SIGTERM (a Ctrl-C reaches the whole process group) must not cut the
+    # file short: the writer finishes when its input ends
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_IGN)
+    return write_from_stream(args[0], sys.stdin.buffer)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

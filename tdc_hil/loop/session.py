@@ -1,0 +1,127 @@
+"""``tdc-hil run``: the experiment's laws in turn, one drive and one MCAP log each."""
+
+from __future__ import annotations
+
+import json
+import os
+import platform
+import socket
+import time
+from collections.abc import Callable
+from datetime import datetime, timezone
+from pathlib import Path
+
+from tdc_hil import __version__
+from tdc_hil.config.experiment import Experiment
+from tdc_hil.errors import BenchFault, UserError
+from tdc_hil.logs.writer import McapSink
+from tdc_hil.loop.bench import DriveMode, run_one
+from tdc_hil.loop.controller import ControllerNode, Mode, RunResult
+from tdc_hil.wire.ports import BusSpec
+
+DEFAULT_LOG_DIR = "logs"
+
+
+def versions() -> dict[str, str]:
+    from importlib.metadata import PackageNotFoundError, version
+
+    def v(dist: str) -> str:
+        try:
+            return version(dist)
+        except PackageNotFoundError:
+            return "unknown"
+
+    return {"tdc_hil": __version__, "python_can": v("python-can"), "numpy": v("numpy"), "mcap": v("mcap"),
+            "python": platform.python_version()}
+
+
+def log_name(exp: Experiment, controller: str, started: float) -> str:
+    stamp = datetime.fromtimestamp(started, tz=timezone.utc).strftime("%Y%m%dT%H%M%S.%f")[:-3] + "Z"
+    safe = "".join(c if c.isalnum() or c in "-_" else "-" for c in exp.experiment.name)
+    return f"{stamp}_{safe}_{controller}.mcap"
+
+
+def run_metadata(exp: Experiment, controller: str, spec: BusSpec, mode: Mode, drive_pid: int | None,
+                 started: float, fields: tuple[str, ...], experiment_path: str,
+                 overrides: list[str]) -> dict[str, str]:
+    meta = {
+        "controller": controller,
+        "experiment": exp.experiment.name,
+        "experiment_file": experiment_path,
+        "overrides": json.dumps(overrides),
+        "config": json.dumps(exp.to_dict(), sort_keys=True),
+        "bus": str(spec),
+        "mode": mode,
+        "seed": str(exp.experiment.seed),
+        "rate_hz": repr(exp.experiment.rate_hz),
+        "ticks_planned": str(exp.ticks),
+        "start_time": datetime.fromtimestamp(started, tz=timezone.utc).isoformat(),
+        "host": socket.gethostname(),
+        "platform": platform.platform(),
+        "drive_pid": str(drive_pid) if drive_pid is not None else "",
+        "controller_pid": str(os.getpid()),
+        "fields": json.dumps(list(fields)),
+    }
+    meta.update({f"version_{k}": v for k, v in versions().items()})
+    return meta
+
+
+def run_experiment(exp: Experiment, controllers: tuple[str, ...], spec: BusSpec, mode: Mode,
+                   drive: DriveMode = "spawn", *, out_dir: str | None = None, log: bool = True,
+                   stop_requested: Callable[[], bool] = lambda: False, experiment_path: str = "",
+                   overrides: list[str] | None = None) -> tuple[list[RunResult], list[str], tuple[str, str] | None]:
+    """Run each controller in turn; stops at the first bench fault (returned, with the results so far)."""
+    results: list[RunResult] = []
+    notes: list[str] = []
+    out = Path(out_dir or DEFAULT_LOG_DIR)
+    if log:
+        try:
+            out.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise UserError(f"--out {out}: cannot create directory: {exc.strerror}") from exc
+    for name in controllers:
+        sinks: list[McapSink] = []
+        started = time.time()
+
+        def make_sink(node: ControllerNode, drive_pid: int | None, name: str = name, started: float = started,
+                      sinks: list[McapSink] = sinks) -> McapSink | None:
+            if not log:
+                return None
+            path = str(out / log_name(exp, name, started))
+            sink = McapSink(path, node.fields, run_metadata(exp, name, spec, mode, drive_pid, started, node.fields,
+                                                          experiment_path, overrides or []))
+            node.port.listeners.append(sink)
+            sinks.append(sink)
+            return sink
+
+        try:
+            result, node = run_one(exp, name, spec, mode, drive, make_sink if log else None, stop_requested, notes)
+        except (BenchFault, UserError) as exc:
+            # a UserError here is the bench refusing the run (a drive on the other clock): no torque was sent
+            cause = exc.cause if isinstance(exc, BenchFault) else "refused"
+            for s in sinks:
+                s.metadata("fault", {"cause": cause, "message": str(exc)})
+                s.close()
+            if isinstance(exc, UserError):
+                raise
+            return results, notes, (cause, str(exc))
+        fault = result.fault
+        for s in sinks:
+            if fault is not None:
+                s.metadata("fault", {"cause": "interrupted" if fault == "interrupted" else "bench",
+                                     "message": fault, "ticks": str(result.ticks)})
+            s.metadata("summary", {"result": json.dumps(result.as_json())})
+            err = s.close()
+            result.mcap = s.path
+            if err is not None:
+                notes.append(err)
+                if fault is None:
+                    fault = err
+        results.append(result)
+        if fault is not None:
+            if fault == "interrupted":
+                return results, notes, None
+            return results, notes, ("bench", fault)
+        if stop_requested():
+            break
+    return results, notes, None

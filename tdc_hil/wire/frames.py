@@ -1,0 +1,423 @@
+"""The frame map: every arbitration id, payload layout, scaling and counter of the bench.
+
+This is the only module that knows bytes. The controller (``tdc_hil``) and the simulated drive
+(``firmware_sim``) both import it; the DBC file (``tdc-hil dbc``) is generated from it.
+
+Classic CAN, 11-bit ids, 8-byte little-endian payloads. Ids follow the CANopen pattern
+``function code + node id`` so several drives (nodes 1-15) and F/T sensors (nodes 16-31) share a bus,
+and priorities fall the way a servo bench wants them (fault > command > feedback > heartbeat):
+
+========== ================= ============ ==============================================================
+function    id                direction    payload (little-endian)
+========== ================= ============ ==============================================================
+FAULT       0x080 + node      drive -> *   code u16, state u8, flags u8, seq u16, detail i16
+ENCODER     0x180 + node      drive -> ctl position i32 [counts], seq u16 (echo), status u8, crc8
+TORQUE_CMD  0x200 + node      ctl -> drive torque i32 [1e-5 Nm], seq u16, control u8, crc8
+FT_FORCE    0x280 + node      F/T -> ctl   fx, fy, fz i16 [0.02 N], seq u16 (echo)
+FT_TORQUE   0x300 + node      F/T -> ctl   mx, my, mz i16 [0.001 Nm], seq u16 (echo)
+HEARTBEAT   0x700 + node      node -> *    state u8 (+0x80 lockstep), kind u8, version u8, counter u8, uptime u32 [ms]
+========== ================= ============ ==============================================================
+
+Resolution and range of every scaled field:
+
+* torque command: 1e-5 Nm per count, +-21474.83647 Nm (int32); the drive saturates far below that.
+* encoder position: 2 pi / counts_per_rev rad per count (default 2^20 counts/rev: 5.99e-6 rad),
+  +-2^31 counts (+-2048 revolutions at 2^20). Counts per revolution are a setting on both ends.
+* F/T force: 0.02 N per count, +-655.34 N; F/T moment: 0.001 Nm per count, +-32.767 Nm (int16, like
+  the JR3/ATI two-frame layout of three int16 plus a counter).
+* seq: the controller's 16-bit command counter; every reply echoes the command it answers, so the
+  controller can tell fresh, stale, duplicated and out-of-order replies apart.
+* heartbeat state: bits 0-1 the DriveState (a sensor: 1 when measuring), bit 7 set when the node's
+  physics runs on the lockstep clock (one period per command) instead of wall time. A controller
+  refuses a drive whose clock is not its own: a realtime drive under a lockstep controller integrates
+  wall time between commands the law believes are one period apart (protocol version 2 added it).
+* crc8: CRC-8/SAE-J1850 over the id (2 bytes, little-endian) and payload bytes 0-6; a command or
+  encoder frame copied to another node's id, or corrupted, fails it.
+
+No field carries a float on the wire: non-finite values cannot be sent, and encoding one is a
+:class:`~tdc_hil.errors.CodecError`.
+"""
+
+from __future__ import annotations
+
+import enum
+import math
+import struct
+from dataclasses import dataclass
+from typing import NamedTuple
+
+from tdc_hil.errors import CodecError
+
+PROTOCOL_VERSION = 2  # 2: the heartbeat's lockstep bit
+DLC = 8
+
+
+class Function(enum.IntEnum):
+    FAULT = 0x080
+    ENCODER = 0x180
+    TORQUE_CMD = 0x200
+    FT_FORCE = 0x280
+    FT_TORQUE = 0x300
+    HEARTBEAT = 0x700
+
+
+DRIVE_NODES = range(1, 16)
+SENSOR_NODES = range(16, 32)
+
+
+class DriveState(enum.IntEnum):
+    DISABLED = 0
+    ENABLED = 1
+    FAULT = 2
+
+
+class NodeKind(enum.IntEnum):
+    DRIVE = 1
+    FT_SENSOR = 2
+
+
+class Control(enum.IntFlag):
+    """Control word of TORQUE_CMD."""
+
+    NONE = 0
+    ENABLE = 0x01
+    FAULT_RESET = 0x02
+
+
+class Status(enum.IntFlag):
+    """Status byte of ENCODER: bits 0-1 the DriveState, then flags."""
+
+    NONE = 0
+    SATURATED = 0x04        # the commanded torque was beyond the limit and was saturated
+    BRAKE = 0x08            # holding brake engaged
+    WATCHDOG = 0x10         # the last fault was the command watchdog
+
+
+STATE_MASK = 0x03
+HEARTBEAT_LOCKSTEP = 0x80  # heartbeat state byte: the node runs the lockstep clock
+# plain ints for the hot paths (IntFlag arithmetic costs microseconds per operation)
+ENABLE = int(Control.ENABLE)
+FAULT_RESET = int(Control.FAULT_RESET)
+CONTROL_MASK = ENABLE | FAULT_RESET
+SATURATED = int(Status.SATURATED)
+BRAKE = int(Status.BRAKE)
+WATCHDOG_FLAG = int(Status.WATCHDOG)
+_STATE_MAX = 2  # DriveState.FAULT
+
+
+class FaultCode(enum.IntEnum):
+    NONE = 0
+    WATCHDOG = 1            # no command for watchdog_periods
+    POSITION_LIMIT = 2      # software position limit exceeded
+    BAD_COMMAND = 3         # command that failed its check while enabled
+    INTERNAL = 4            # the drive's own software failed
+    OVERSPEED = 5           # joint velocity beyond the drive's velocity limit
+
+
+@dataclass(frozen=True)
+class Scale:
+    """A linear scaling ``physical = raw * lsb``, with the raw integer range of its field."""
+
+    lsb: float
+    unit: str
+    raw_min: int
+    raw_max: int
+
+    @property
+    def minimum(self) -> float:
+        return self.raw_min * self.lsb
+
+    @property
+    def maximum(self) -> float:
+        return self.raw_max * self.lsb
+
+    def to_raw(self, value: float, name: str) -> int:
+        if not math.isfinite(value):
+            raise CodecError(f"{name}: cannot encode non-finite value {value}")
+        raw = round(value / self.lsb)
+        if raw < self.raw_min or raw > self.raw_max:
+            raise CodecError(f"{name}: {value} {self.unit} is outside [{self.minimum}, {self.maximum}]")
+        return raw
+
+
+INT16 = (-(1 << 15), (1 << 15) - 1)
+INT32 = (-(1 << 31), (1 << 31) - 1)
+
+TORQUE_SCALE = Scale(1e-5, "Nm", *INT32)
+FORCE_SCALE = Scale(0.02, "N", *INT16)
+MOMENT_SCALE = Scale(0.001, "Nm", *INT16)
+
+
+@dataclass(frozen=True)
+class Signal:
+    """One field of a layout: name, struct code, scaling (None: raw integer), unit, description."""
+
+    name: str
+    code: str
+    scale: Scale | None = None
+    doc: str = ""
+
+
+@dataclass(frozen=True)
+class Layout:
+    function: Function
+    name: str
+    signals: tuple[Signal, ...]
+    sender: str
+    doc: str
+
+    @property
+    def struct(self) -> struct.Struct:
+        return struct.Struct("<" + "".join(s.code for s in self.signals))
+
+
+LAYOUTS: dict[Function, Layout] = {
+    Function.FAULT: Layout(Function.FAULT, "DRIVE_FAULT", (
+        Signal("code", "H", doc="FaultCode"),
+        Signal("state", "B", doc="DriveState after the fault"),
+        Signal("flags", "B", doc="Status flags"),
+        Signal("seq", "H", doc="last command seq seen"),
+        Signal("detail", "h", doc="code-specific detail (position limit: position in mrad; overspeed: "
+                                  "velocity in 0.01 rad/s; saturates at the int16 range)"),
+    ), "DRIVE", "Sent once when the drive enters FAULT (and repeated with each heartbeat while in FAULT)."),
+    Function.ENCODER: Layout(Function.ENCODER, "ENCODER", (
+        Signal("position", "i", doc="counts, 2 pi / counts_per_rev rad each"),
+        Signal("seq", "H", doc="seq of the command this answers"),
+        Signal("status", "B", doc="bits 0-1 DriveState, 0x04 saturated, 0x08 brake, 0x10 watchdog"),
+        Signal("crc", "B", doc="CRC-8/SAE-J1850 of id and bytes 0-6"),
+    ), "DRIVE", "Position sampled after the command was applied for one period."),
+    Function.TORQUE_CMD: Layout(Function.TORQUE_CMD, "TORQUE_CMD", (
+        Signal("torque", "i", TORQUE_SCALE, "commanded joint torque"),
+        Signal("seq", "H", doc="command counter"),
+        Signal("control", "B", doc="0x01 enable, 0x02 fault reset"),
+        Signal("crc", "B", doc="CRC-8/SAE-J1850 of id and bytes 0-6"),
+    ), "CONTROLLER", "Cyclic torque command; each one triggers one ENCODER, FT_FORCE, FT_TORQUE reply."),
+    Function.FT_FORCE: Layout(Function.FT_FORCE, "FT_FORCE", (
+        Signal("fx", "h", FORCE_SCALE, "force along the sensor x axis (along the link)"),
+        Signal("fy", "h", FORCE_SCALE, "force along the sensor y axis (tangential, +theta)"),
+        Signal("fz", "h", FORCE_SCALE, "force along the sensor z axis"),
+        Signal("seq", "H", doc="seq of the command this answers"),
+    ), "FT_SENSOR", "Forces the environment applies at the tip, in the sensor frame."),
+    Function.FT_TORQUE: Layout(Function.FT_TORQUE, "FT_TORQUE", (
+        Signal("mx", "h", MOMENT_SCALE, "moment about the sensor x axis"),
+        Signal("my", "h", MOMENT_SCALE, "moment about the sensor y axis"),
+        Signal("mz", "h", MOMENT_SCALE, "moment about the sensor z axis"),
+        Signal("seq", "H", doc="seq of the command this answers"),
+    ), "FT_SENSOR", "Moments at the sensor origin."),
+    Function.HEARTBEAT: Layout(Function.HEARTBEAT, "HEARTBEAT", (
+        Signal("state", "B", doc="bits 0-1 DriveState (sensors: 1 when measuring), 0x80 lockstep clock"),
+        Signal("kind", "B", doc="NodeKind: 1 drive, 2 F/T sensor"),
+        Signal("version", "B", doc="protocol version"),
+        Signal("counter", "B", doc="wraps at 256"),
+        Signal("uptime", "I", doc="ms since the node started"),
+    ), "ANY", "Periodic life sign of every node."),
+}
+
+_S_FAULT = LAYOUTS[Function.FAULT].struct
+_S_ENCODER = LAYOUTS[Function.ENCODER].struct
+_S_TORQUE = LAYOUTS[Function.TORQUE_CMD].struct
+_S_FT = LAYOUTS[Function.FT_FORCE].struct  # FT_TORQUE has the same shape
+_S_HEARTBEAT = LAYOUTS[Function.HEARTBEAT].struct
+_S_HEAD7 = struct.Struct("<H7s")
+
+
+# --------------------------------------------------------------------------------------- CRC-8
+def _crc8_table(poly: int = 0x1D) -> bytes:
+    table = bytearray(256)
+    for i in range(256):
+        c = i
+        for _ in range(8):
+            c = ((c << 1) ^ poly) & 0xFF if c & 0x80 else (c << 1) & 0xFF
+        table[i] = c
+    return bytes(table)
+
+
+_CRC_TABLE = _crc8_table()
+
+
+def crc8(data: bytes) -> int:
+    """CRC-8/SAE-J1850: poly 0x1D, init 0xFF, xorout 0xFF (check "123456789" -> 0x4B)."""
+    c = 0xFF
+    table = _CRC_TABLE
+    for b in data:
+        c = table[c ^ b]
+    return c ^ 0xFF
+
+
+def _frame_crc(arbitration_id: int, head7: bytes) -> int:
+    return crc8(_S_HEAD7.pack(arbitration_id, head7))
+
+
+# ----------------------------------------------------------------------------- decoded values
+class TorqueCommand(NamedTuple):
+    node: int
+    seq: int
+    torque: float     # Nm
+    control: int      # Control flags
+
+
+class Encoder(NamedTuple):
+    node: int
+    seq: int
+    counts: int
+    status: int       # Status flags | DriveState
+
+    @property
+    def state(self) -> DriveState:
+        return DriveState(self.status & STATE_MASK)
+
+
+class FtForce(NamedTuple):
+    node: int
+    seq: int
+    fx: float
+    fy: float
+    fz: float
+
+
+class FtTorque(NamedTuple):
+    node: int
+    seq: int
+    mx: float
+    my: float
+    mz: float
+
+
+class DriveFault(NamedTuple):
+    node: int
+    code: int
+    state: int
+    flags: int
+    seq: int
+    detail: int
+
+
+class Heartbeat(NamedTuple):
+    node: int
+    state: int
+    kind: int
+    version: int
+    counter: int
+    uptime_ms: int
+    lockstep: bool = False  # the node's physics advances one period per command, not with wall time
+
+
+Decoded = TorqueCommand | Encoder | FtForce | FtTorque | DriveFault | Heartbeat
+
+
+def frame_id(function: Function, node: int) -> int:
+    nodes = SENSOR_NODES if function in (Function.FT_FORCE, Function.FT_TORQUE) else range(1, 32)
+    if node not in nodes:
+        raise CodecError(f"{function.name}: node id {node} out of range {nodes.start}-{nodes.stop - 1}")
+    return int(function) + node
+
+
+# id -> (function, node) for every id of the map
+ID_TABLE: dict[int, tuple[Function, int]] = {}
+for _f in Function:
+    for _n in (SENSOR_NODES if _f in (Function.FT_FORCE, Function.FT_TORQUE) else range(1, 32)):
+        ID_TABLE[int(_f) + _n] = (_f, _n)
+
+
+def classify(arbitration_id: int) -> tuple[Function, int] | None:
+    """(function, node) of an id of the map, or None for an id that is not ours."""
+    return ID_TABLE.get(arbitration_id)
+
+
+class Codec:
+    """Encode and decode every frame of the map. ``counts_per_rev`` scales the encoder."""
+
+    def __init__(self, counts_per_rev: int = 1 << 20) -> None:
+        if counts_per_rev < 1:
+            raise CodecError(f"counts_per_rev must be positive, got {counts_per_rev}")
+        self.counts_per_rev = counts_per_rev
+        self.rad_per_count = 2.0 * math.pi / counts_per_rev
+        self.position_scale = Scale(self.rad_per_count, "rad", *INT32)
+
+    # -- encoders --------------------------------------------------------------------------
+    def torque_command(self, node: int, seq: int, torque: float, control: int) -> tuple[int, bytes]:
+        fid = int(Function.TORQUE_CMD) + node
+        raw = TORQUE_SCALE.to_raw(torque, "torque")
+        head = _S_TORQUE.pack(raw, seq & 0xFFFF, control & 0xFF, 0)[:7]
+        return fid, head + bytes((_frame_crc(fid, head),))
+
+    def encoder(self, node: int, seq: int, counts: int, status: int) -> tuple[int, bytes]:
+        fid = int(Function.ENCODER) + node
+        if not INT32[0] <= counts <= INT32[1]:
+            raise CodecError(f"encoder: {counts} counts outside int32")
+        head = _S_ENCODER.pack(counts, seq & 0xFFFF, status & 0xFF, 0)[:7]
+        return fid, head + bytes((_frame_crc(fid, head),))
+
+    def ft_force(self, node: int, seq: int, fx: float, fy: float, fz: float) -> tuple[int, bytes]:
+        return int(Function.FT_FORCE) + node, _S_FT.pack(
+            _sat(fx, FORCE_SCALE, "fx"), _sat(fy, FORCE_SCALE, "fy"), _sat(fz, FORCE_SCALE, "fz"), seq & 0xFFFF)
+
+    def ft_torque(self, node: int, seq: int, mx: float, my: float, mz: float) -> tuple[int, bytes]:
+        return int(Function.FT_TORQUE) + node, _S_FT.pack(
+            _sat(mx, MOMENT_SCALE, "mx"), _sat(my, MOMENT_SCALE, "my"), _sat(mz, MOMENT_SCALE, "mz"), seq & 0xFFFF)
+
+    def fault(self, node: int, code: int, state: int, flags: int, seq: int, detail: int) -> tuple[int, bytes]:
+        detail = max(INT16[0], min(INT16[1], int(detail)))
+        return int(Function.FAULT) + node, _S_FAULT.pack(code, state, flags, seq & 0xFFFF, detail)
+
+    def heartbeat(self, node: int, state: int, kind: int, counter: int, uptime_ms: int,
+                  lockstep: bool = False) -> tuple[int, bytes]:
+        return int(Function.HEARTBEAT) + node, _S_HEARTBEAT.pack(
+            (state & STATE_MASK) | (HEARTBEAT_LOCKSTEP if lockstep else 0), kind, PROTOCOL_VERSION,
+            counter & 0xFF, uptime_ms & 0xFFFFFFFF)
+
+    # -- conversions -----------------------------------------------------------------------
+    def counts(self, position: float) -> int:
+        """Encoder quantisation: the count nearest to ``position`` (rad)."""
+        return round(position / self.rad_per_count)
+
+    def position(self, counts: int) -> float:
+        return counts * self.rad_per_count
+
+    # -- decoder ---------------------------------------------------------------------------
+    def decode(self, arbitration_id: int, data: bytes) -> Decoded:
+        """The value a frame carries; CodecError for anything that is not a valid frame of the map."""
+        entry = ID_TABLE.get(arbitration_id)
+        if entry is None:
+            raise CodecError(f"id 0x{arbitration_id:03X} is not in the frame map")
+        function, node = entry
+        if len(data) != DLC:
+            raise CodecError(f"{function.name} 0x{arbitration_id:03X}: dlc {len(data)}, expected {DLC}")
+        if type(data) is not bytes:
+            data = bytes(data)
+        if function is Function.ENCODER:
+            counts, seq, status, crc = _S_ENCODER.unpack(data)
+            if crc != _frame_crc(arbitration_id, data[:7]):
+                raise CodecError(f"ENCODER 0x{arbitration_id:03X}: bad crc")
+            if status & STATE_MASK > _STATE_MAX:
+                raise CodecError(f"ENCODER 0x{arbitration_id:03X}: bad state {status & STATE_MASK}")
+            return Encoder(node, seq, counts, status)
+        if function is Function.FT_FORCE:
+            fx, fy, fz, seq = _S_FT.unpack(data)
+            return FtForce(node, seq, fx * FORCE_SCALE.lsb, fy * FORCE_SCALE.lsb, fz * FORCE_SCALE.lsb)
+        if function is Function.FT_TORQUE:
+            mx, my, mz, seq = _S_FT.unpack(data)
+            return FtTorque(node, seq, mx * MOMENT_SCALE.lsb, my * MOMENT_SCALE.lsb, mz * MOMENT_SCALE.lsb)
+        if function is Function.TORQUE_CMD:
+            raw, seq, control, crc = _S_TORQUE.unpack(data)
+            if crc != _frame_crc(arbitration_id, data[:7]):
+                raise CodecError(f"TORQUE_CMD 0x{arbitration_id:03X}: bad crc")
+            if control & ~CONTROL_MASK:
+                raise CodecError(f"TORQUE_CMD 0x{arbitration_id:03X}: unknown control bits 0x{control:02X}")
+            return TorqueCommand(node, seq, raw * TORQUE_SCALE.lsb, control)
+        if function is Function.FAULT:
+            return DriveFault(node, *_S_FAULT.unpack(data))
+        state, kind, version, counter, uptime = _S_HEARTBEAT.unpack(data)
+        if version != PROTOCOL_VERSION:
+            raise CodecError(f"HEARTBEAT 0x{arbitration_id:03X}: protocol version {version}, expected {PROTOCOL_VERSION}")
+        if state & ~(STATE_MASK | HEARTBEAT_LOCKSTEP) or state & STATE_MASK > _STATE_MAX:
+            raise CodecError(f"HEARTBEAT 0x{arbitration_id:03X}: bad state byte 0x{state:02X}")
+        return Heartbeat(node, state & STATE_MASK, kind, version, counter, uptime, bool(state & HEARTBEAT_LOCKSTEP))
+
+
+def _sat(value: float, scale: Scale, name: str) -> int:
+    """Sensor fields saturate at full scale, as a real sensor's ADC does; non-finite is an error."""
+    if not math.isfinite(value):
+        raise CodecError(f"{name}: cannot encode non-finite value {value}")
+    raw = round(value / scale.lsb)
+    return scale.raw_min if raw < scale.raw_min else scale.raw_max if raw > scale.raw_max else raw
