@@ -53,7 +53,7 @@ def run_cli(args: list[str], timeout: float = 900) -> dict[str, Any]:
                           cwd=ROOT, timeout=timeout)
     if proc.returncode != 0:
         return {"error": proc.stderr.strip().splitlines()[-1] if proc.stderr.strip() else f"exit {proc.returncode}"}
-    run = json.loads(proc.stdout)["runs"][0]
+    run: dict[str, Any] = json.loads(proc.stdout)["runs"][0]
     notes = [ln for ln in proc.stderr.splitlines() if "note:" in ln]
     if notes:
         run["notes"] = notes
@@ -80,7 +80,8 @@ def product(bus: str | None, law: str, seconds: float, logging: bool, out: str) 
     run = run_cli(args)
     if "error" in run:
         return run
-    keep = {k: run[k] for k in ("ticks", "timing", "bus_load_pct", "max_abs_error_rad", "frames") if k in run}
+    keep: dict[str, Any] = {k: run[k] for k in ("ticks", "timing", "bus_load_pct", "max_abs_error_rad", "frames")
+                            if k in run}
     if logging and run.get("mcap"):
         size = os.path.getsize(run["mcap"])
         keep["mcap_bytes_per_minute"] = round(size / (run["ticks"] / 1000.0) * 60.0)
@@ -207,8 +208,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--skip", action="append", default=[], choices=("embedded", "udp_multicast", "socketcan"))
     args = ap.parse_args(argv)
 
-    from tdc_hil.host.netns import isolated_command
-    from tdc_hil.wire.ports import namespace_is_isolated
+    from tdc_hil.host.netns import isolated_command, namespace_is_isolated
 
     if "udp_multicast" not in args.skip and not namespace_is_isolated():
         # multicast never leaves a private namespace: re-run this very command inside one
@@ -229,7 +229,7 @@ def main(argv: list[str] | None = None) -> int:
                        "codec_us": micro.codec_costs(n), "embedded_link_us": micro.embedded_link(n),
                        "logging": micro.logging_cost(n)}
     with tempfile.TemporaryDirectory(prefix="tdc-hil-bench-") as tmp:
-        plan = [("embedded", None, ("virtual", "tdc-hil-bench-echo"))]
+        plan: list[tuple[str, str | None, tuple[str, str]]] = [("embedded", None, ("virtual", "tdc-hil-bench-echo"))]
         if "udp_multicast" not in args.skip:
             plan.append(("udp_multicast", UDP, ("udp_multicast", "239.74.163.3")))
         sc = _socketcan_available()
@@ -255,7 +255,7 @@ def main(argv: list[str] | None = None) -> int:
 
 def _socketcan_available() -> str | None:
     try:
-        s = socket.socket(socket.AF_CAN, socket.SOCK_RAW, socket.CAN_RAW)  # type: ignore[attr-defined]
+        s = socket.socket(socket.AF_CAN, socket.SOCK_RAW, socket.CAN_RAW)
     except (OSError, AttributeError) as exc:
         return f"no SocketCAN in this kernel ({exc})"
     try:

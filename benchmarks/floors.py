@@ -24,6 +24,7 @@ from typing import Any
 
 from tdc_hil.host import rt
 from tdc_hil.logs.metrics import percentiles_us
+from tdc_hil.loop.clock import PerfClock
 
 REPLIES = 3
 
@@ -32,12 +33,12 @@ def deadline_loop(seconds: float, period: float = 1e-3, spin: float = 2e-4, prio
     notes = rt.setup_realtime(priority, None)
     n = int(seconds / period)
     lateness = [0.0] * n
-    clock = rt.DeadlineClock(period, spin)
+    clock = PerfClock(spin)
     with rt.gc_held():
-        clock.start = time.perf_counter() + 0.002
+        start = time.perf_counter() + 0.002
         for k in range(n):
-            d = clock.deadline(k)
-            lateness[k] = clock.wait_until(d) - d
+            d = start + k * period
+            lateness[k] = clock.sleep_until(d) - d
     out = {"ticks": n, "lateness_us": percentiles_us(lateness), "missed_deadlines": sum(1 for x in lateness if x >= period)}
     if notes:
         out["notes"] = notes
@@ -102,7 +103,7 @@ def echo_client(interface: str, channel: str, seconds: float, period: float = 1e
     n = int(seconds / period)
     lateness, rtt = [0.0] * n, [float("nan")] * n
     lost = late = 0
-    clock = rt.DeadlineClock(period, spin)
+    clock = PerfClock(spin)
     try:
         with rt.gc_held():
             t_end = time.perf_counter() + 5.0
@@ -118,10 +119,10 @@ def echo_client(interface: str, channel: str, seconds: float, period: float = 1e
                     break
             while bus.recv(0.02) is not None:
                 pass
-            clock.start = time.perf_counter() + 0.002
+            start = time.perf_counter() + 0.002
             for k in range(n):
-                d = clock.deadline(k)
-                lateness[k] = clock.wait_until(d) - d
+                d = start + k * period
+                lateness[k] = clock.sleep_until(d) - d
                 seq = (k + 1) & 0xFFFF
                 cmd.data[4:6] = seq.to_bytes(2, "little")
                 want = bytes(cmd.data[4:6])

@@ -8,8 +8,9 @@ import tempfile
 import time
 from typing import Any
 
+from tdc_hil.config.experiment import PlantConfig
 from tdc_hil.config.files import load_experiment
-from tdc_hil.laws import LAWS, Measurement, make_law
+from tdc_hil.laws import LAWS, ControlLaw, Measurement, make_law
 from tdc_hil.wire.frames import Codec
 
 
@@ -31,7 +32,7 @@ def law_steps(experiment: str, n: int) -> dict[str, Any]:
         law = make_law(name, exp)
         samples = [Measurement(k * 1e-3, 0.1 * math.sin(k * 1e-3 * 6.0), 0.0) for k in range(n)]
 
-        def run(count: int, law=law, samples=samples) -> None:
+        def run(count: int, law: ControlLaw = law, samples: list[Measurement] = samples) -> None:
             law.reset()
             step = law.step
             for m in samples[:count]:
@@ -44,7 +45,9 @@ def law_steps(experiment: str, n: int) -> dict[str, Any]:
 def plant_advance(experiment: str, n: int) -> dict[str, float]:
     from firmware_sim.plant import FrictionArm
 
-    arm = FrictionArm(load_experiment(experiment).plant)
+    plant = load_experiment(experiment).plant
+    assert isinstance(plant, PlantConfig)
+    arm = FrictionArm(plant)
 
     def run(count: int) -> None:
         for k in range(count):
@@ -85,7 +88,7 @@ def codec_costs(n: int) -> dict[str, dict[str, float]]:
 def embedded_link(n: int) -> dict[str, float]:
     """One frame through the embedded bench's in-process link: send on one port, recv on the other
     (each with one listener, as in a run)."""
-    from tdc_hil.wire.ports import embedded_channel, open_embedded
+    from tdc_hil.wire.embedded import embedded_channel, open_embedded
 
     channel = embedded_channel()
     a, b = open_embedded(channel), open_embedded(channel)

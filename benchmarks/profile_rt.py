@@ -45,14 +45,14 @@ def main(argv: list[str] | None = None) -> int:
         leaf: Counter[str] = Counter()
         total = 0
         for line in Path(raw).read_text().splitlines():
-            stack, _, count = line.rpartition(" ")
-            if not count.isdigit():
+            stack, _, samples = line.rpartition(" ")
+            if not samples.isdigit():
                 continue
-            leaf[stack.split(";")[-1]] += int(count)
-            total += int(count)
-    buckets = Counter()
+            leaf[stack.split(";")[-1]] += int(samples)
+            total += int(samples)
+    buckets: Counter[str] = Counter()
     for frame, count in leaf.items():
-        if "wait_until" in frame:
+        if "sleep_until" in frame:
             buckets["waiting for the deadline (sleep, then spin)"] += count
         elif "recv" in frame and "udp_multicast" in frame:
             buckets["waiting for the reply (select on the socket)"] += count

@@ -30,8 +30,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--json")
     ap.add_argument("--out", default=None, help="where the MCAP goes (default: a temporary directory)")
     args = ap.parse_args(argv)
-    from tdc_hil.host.netns import isolated_command
-    from tdc_hil.wire.ports import namespace_is_isolated
+    from tdc_hil.host.netns import isolated_command, namespace_is_isolated
 
     if args.bus.startswith("udp_multicast") and not namespace_is_isolated():
         return subprocess.call(isolated_command([sys.executable, "-m", "benchmarks.soak",

@@ -13,7 +13,7 @@ from tdc_hil.config.experiment import replace
 from tdc_hil.config.files import load_drive_file
 from tdc_hil.errors import UserError
 from tdc_hil.host import rt
-from tdc_hil.wire.ports import BusPort, open_bus, parse_bus_spec
+from tdc_hil.wire.ports import Port, open_bus, parse_bus_spec
 
 from .drive import ClockMode, DriveNode
 
@@ -23,7 +23,7 @@ DRIVE_PRIORITY = 40  # SCHED_FIFO in realtime mode: below the controller (50), a
 class DriveLoop:
     """Receive frames, hand them to the node, run its timers; until stopped."""
 
-    def __init__(self, port: BusPort, node: DriveNode) -> None:
+    def __init__(self, port: Port, node: DriveNode) -> None:
         self.port = port
         self.node = node
         self.running = True

@@ -165,7 +165,8 @@ class Planar2Arm(SubsteppedPlant):
     @property
     def interaction_torque(self) -> np.ndarray:
         """tau_s = J^T F_ext (2,), Nm: the tip force's torques about the joints."""
-        return self.jacobian().T @ self.end_effector_force
+        torque: np.ndarray = self.jacobian().T @ self.end_effector_force
+        return torque
 
     def energy(self) -> float:
         """Kinetic + gravitational energy (J), for checks."""

@@ -6,12 +6,12 @@ quantised force/torque reading. Noise is seeded, so a lockstep run is reproducib
 
 from __future__ import annotations
 
-import math
 from typing import Any
 
 import numpy as np
 
 from tdc_hil.config.experiment import FtSensorConfig
+from tdc_hil.laws.kinematics import base_to_sensor
 from tdc_hil.wire.frames import Codec
 
 
@@ -52,10 +52,9 @@ class FtSensorModel:
                                                                      tuple[float, float, float]]:
         """An end-effector sensor of a planar arm: the base-frame force rotated into the tool frame
         (x along the last link), plus bias and noise."""
-        c, s = math.cos(tool_angle), math.sin(tool_angle)
-        fx_b, fy_b = float(force_base[0]), float(force_base[1])
+        sx, sy = base_to_sensor(force_base, tool_angle).tolist()
         fx, fy, fz, mx, my, mz = self._next_noise()
-        return (c * fx_b + s * fy_b + fx, -s * fx_b + c * fy_b + fy, fz), (mx, my, mz)
+        return (sx + fx, sy + fy, fz), (mx, my, mz)
 
     def _next_noise(self) -> list[float]:
         if not self._noise:

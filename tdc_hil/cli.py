@@ -12,11 +12,14 @@ import json
 import signal
 import sys
 from collections.abc import Callable, Sequence
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from tdc_hil import __version__
 from tdc_hil.config.experiment import CONTROLLER_NAMES
 from tdc_hil.errors import BenchFault, Interrupted, TdcHilError, UserError
+
+if TYPE_CHECKING:
+    from tdc_hil.loop.controller import Mode
 
 EXIT_FAULT = 1
 EXIT_USAGE = 2
@@ -77,7 +80,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     for n in names:
         exp.controller(n)  # every selected law must have settings
     spec = parse_bus_spec(args.bus)
-    mode = args.mode or ("lockstep" if spec.embedded else "realtime")
+    mode: Mode = args.mode or ("lockstep" if spec.embedded else "realtime")
     with StopFlag() as stop:
         results, notes, fault = run_experiment(
             exp, names, spec, mode, args.drive, out_dir=args.out, log=not args.no_log,
@@ -98,7 +101,8 @@ def cmd_run(args: argparse.Namespace) -> int:
 
 
 def cmd_info(args: argparse.Namespace) -> int:
-    from tdc_hil.logs.info import log_info, render_info
+    from tdc_hil.logs.info import log_info
+    from tdc_hil.study.tables import render_info
 
     info = log_info(args.log)
     print(json.dumps(info, indent=2) if args.json else render_info(info))
@@ -140,7 +144,9 @@ def cmd_replay(args: argparse.Namespace) -> int:
 
 
 def cmd_compare(args: argparse.Namespace) -> int:
-    from tdc_hil.logs.compare import compare_runs, plot_compare, render_compare
+    from tdc_hil.logs.compare import compare_runs
+    from tdc_hil.study.figures import plot_compare
+    from tdc_hil.study.tables import render_compare
 
     result = compare_runs(args.logs)
     if args.plot:
@@ -190,7 +196,8 @@ def cmd_netns(args: argparse.Namespace) -> int:
 
 
 def cmd_sweep(args: argparse.Namespace) -> int:
-    from tdc_hil.study.sweep import plan_sweep, render_sweep, run_sweep
+    from tdc_hil.study.sweep import plan_sweep, run_sweep
+    from tdc_hil.study.tables import render_sweep
 
     plan = plan_sweep(args.experiment, args.set, args.out, args.mode, args.bus)
     with StopFlag() as stop:

@@ -1,9 +1,17 @@
-"""The project's exception tree.
+"""The project's exception tree (the bottom of the import graph: it imports nothing of ours).
 
-Everything a user can cause (a bad file, a bad key, a bus that does not exist) is a
-:class:`UserError`: the CLI prints its message as one line and exits with status 2.
-Faults on the bench while a run is going (the drive stops answering, a NaN torque) are
-:class:`BenchFault`: the run stops safely, the log is finished and the CLI exits with 1.
+Two families, by who can fix the problem:
+
+* :class:`UserError` -- something a user typed or pointed at is wrong (a bad file, key or value, a
+  bus spec that does not parse or a bus that cannot be opened before the run). The CLI prints its
+  message as one line and exits with status 2; nothing has been enabled.
+* :class:`BenchFault` -- the bench failed safe while a run was going (the drive stopped answering,
+  a non-finite torque, the bus went away, the log writer died). The run stops with the torque off,
+  the log is finished with a fault record, and the CLI prints one line and exits with 1.
+
+Each class also derives from the builtin it resembles, so callers that know Python but not us can
+catch it: a :class:`CodecError` is a ``ValueError``, a :class:`BusFailure` an ``OSError``, a
+:class:`BenchTimeout` a ``TimeoutError``.
 """
 
 from __future__ import annotations
@@ -20,28 +28,43 @@ class UserError(TdcHilError):
     """Something the user typed or pointed at is wrong. One line, exit status 2."""
 
 
-class ConfigError(UserError):
+class ConfigError(UserError, ValueError):
     """A configuration file or ``--set`` override is invalid (names file and key path)."""
 
 
-class BusError(UserError):
-    """A bus spec cannot be parsed or the bus cannot be opened."""
+class BusSpecError(UserError, ValueError):
+    """A bus spec cannot be parsed, or the bus it names cannot be opened (before any run)."""
 
 
-class LogFileError(UserError):
+class LogFileError(UserError, ValueError):
     """An MCAP log is missing, truncated beyond use, corrupt or not MCAP at all."""
 
 
-class CodecError(TdcHilError):
-    """A CAN frame does not decode: wrong id, wrong length, bad checksum, non-finite value."""
+class CodecError(TdcHilError, ValueError):
+    """A CAN frame does not decode or a value cannot be encoded: wrong id or length, bad checksum,
+    a non-finite or out-of-range value."""
 
 
 class BenchFault(TdcHilError):
-    """The bench failed safe during a run (drive lost, torque invalid, too many lost replies)."""
+    """The bench failed safe during a run (drive lost or faulted, torque invalid, bus or log lost).
+
+    ``cause`` is a short machine-readable word (``no_drive``, ``bench``, ``bus``, ``interrupted``...)
+    recorded in the log's fault record."""
 
     def __init__(self, cause: str, message: str) -> None:
         super().__init__(message)
         self.cause = cause
+
+
+class BusFailure(BenchFault, OSError):
+    """Sending or receiving failed on a bus that was open: the interface went down or away."""
+
+    def __init__(self, message: str) -> None:
+        super().__init__("bus", message)
+
+
+class BenchTimeout(BenchFault, TimeoutError):
+    """Something the bench waits for did not come in time (a drive's start, its first heartbeat)."""
 
 
 class Interrupted(TdcHilError):

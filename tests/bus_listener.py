@@ -11,7 +11,8 @@ import time
 
 import can
 
-from tdc_hil.wire.ports import namespace_is_isolated, parse_bus_spec
+from tdc_hil.host.netns import namespace_is_isolated
+from tdc_hil.wire.ports import parse_bus_spec
 
 
 def main() -> int:

@@ -7,8 +7,9 @@ import time
 
 import pytest
 
-from tdc_hil.errors import BusError
-from tdc_hil.wire.ports import BusPort, embedded_channel, open_embedded, parse_bus_spec
+from tdc_hil.errors import BenchFault, BusFailure, BusSpecError, UserError
+from tdc_hil.wire.embedded import EmbeddedPort, embedded_channel, open_embedded
+from tdc_hil.wire.ports import parse_bus_spec
 
 
 def test_bus_specs() -> None:
@@ -51,11 +52,20 @@ def test_embedded_link_timeouts_threads_and_close() -> None:
     assert frame is not None and frame[0] == 0x181
     b.close()
     a.send(0x181, bytes(8))                                        # a closed port is off the link
-    with pytest.raises(BusError, match="closed"):
+    with pytest.raises(BusFailure, match="closed") as failed:   # a failing bus mid-run is a bench fault
         b.send(0x201, bytes(8))
+    assert isinstance(failed.value, BenchFault) and isinstance(failed.value, OSError)
+    assert not isinstance(failed.value, UserError)
     other = open_embedded(embedded_channel())
     a.send(0x201, bytes(8))
     assert other.recv(0.0) is None                                 # channels are separate buses
     a.close()
     other.close()
-    assert isinstance(a, BusPort) and a.fileno() == -1
+    assert isinstance(a, EmbeddedPort) and a.fileno() == -1
+
+
+def test_a_bad_bus_spec_is_a_user_error() -> None:
+    for text in ("udp_multicast:", "nosuchinterface:x", "not a name"):
+        with pytest.raises(BusSpecError) as bad:
+            parse_bus_spec(text)
+        assert isinstance(bad.value, UserError) and isinstance(bad.value, ValueError)

@@ -12,9 +12,11 @@ from conftest import S4
 
 from tdc_hil.errors import LogFileError, UserError
 from tdc_hil.logs.canfile import EXPORT_FORMATS, export_frames, read_frames
-from tdc_hil.logs.compare import compare_runs, plot_compare, render_compare
+from tdc_hil.logs.compare import compare_runs
 from tdc_hil.logs.reader import read_log
 from tdc_hil.logs.writer import McapSink
+from tdc_hil.study.figures import plot_compare
+from tdc_hil.study.tables import render_compare
 
 CONTROLLERS = ("pid", "tdcivf")
 

@@ -29,7 +29,8 @@ def run(path: str, controller: str, *overrides: str):  # type: ignore[no-untyped
 
 def errors(path: str, controller: str, *overrides: str) -> tuple[float, float]:
     r, _ = run(path, controller, *overrides)
-    return r.metrics["max_abs_error_rad"], r.metrics["mean_abs_error_rad"]
+    assert r.tracking.unit == "rad"
+    return r.tracking.max, r.tracking.mean
 
 
 def test_fig4_ifbic_error_rises_strictly_with_coulomb() -> None:
@@ -59,7 +60,7 @@ def test_fig6_gamma_zero_is_ifbic_to_the_bit() -> None:
     assert a.law.torque == b.law.torque
     ra, _ = run(str(S3), "tdcivf", "plant.coulomb=20", "plant.viscous=10", "controller.gamma=0")
     rb, _ = run(str(S3), "ifbic", "plant.viscous=10", "plant.coulomb=20")
-    assert ra.metrics == rb.metrics
+    assert ra.tracking == rb.tracking
 
 
 def _ivf(cc: int) -> tuple[np.ndarray, np.ndarray]:
@@ -71,7 +72,7 @@ def _ivf(cc: int) -> tuple[np.ndarray, np.ndarray]:
         def tick(self, row: tuple[float, ...]) -> None:
             rows.append(row)
 
-    result, node = run_one(exp, "tdcivf", EMBEDDED, "lockstep", sink_factory=lambda n, pid: Sink())
+    result, node = run_one(exp, "tdcivf", EMBEDDED, "lockstep", sink_factory=lambda fields, pid: Sink())
     assert result.fault is None
     table = np.array(rows)
     col = {name: i for i, name in enumerate(node.fields)}
@@ -110,7 +111,7 @@ def test_the_same_experiment_twice_is_bit_identical() -> None:
             def tick(self, row: tuple[float, ...]) -> None:
                 self.into.append(row)
 
-        result, node = run_one(exp, "tdcivf", EMBEDDED, "lockstep", sink_factory=lambda n, pid, r=rows: Sink(r))
+        result, node = run_one(exp, "tdcivf", EMBEDDED, "lockstep", sink_factory=lambda fields, pid, r=rows: Sink(r))
         table = np.array(rows)
         keep = [i for i, f in enumerate(node.fields) if f not in ("rtt", "lateness")]  # wall-clock figures
         tables.append(table[:, keep])
@@ -121,4 +122,4 @@ def test_the_same_experiment_twice_is_bit_identical() -> None:
 def test_every_law_runs_the_paper_arm(name: str) -> None:
     path = S4 if name != "ifbic" else S3
     r, _ = run(str(path), name)
-    assert r.metrics["max_abs_error_rad"] < 0.05
+    assert r.tracking.max < 0.05

@@ -227,7 +227,8 @@ def test_concurrent_cases_on_a_real_bus_are_refused() -> None:
 # ----------------------------------------------------------------------------- unit pieces
 def test_case_names_and_hashes() -> None:
     from tdc_hil.config.files import load_experiment
-    from tdc_hil.study.sweep import case_hash, case_name
+    from tdc_hil.study.naming import case_name
+    from tdc_hil.study.sweep import case_hash
 
     assert case_name("plant.coulomb", 20, "ifbic") == "coulomb=20_ifbic"
     assert case_name("plant.coulomb", 20.0, "ifbic") == "coulomb=20_ifbic"

@@ -414,7 +414,7 @@ class Experiment:
     experiment: ExperimentInfo = ExperimentInfo()
     plant: PlantConfig | Planar2Config = PlantConfig()
     drive: DriveConfig = DriveConfig()
-    trajectory: TrajectoryConfig = Eq33Trajectory()  # type: ignore[assignment]
+    trajectory: TrajectoryConfig = Eq33Trajectory()
     controllers: ControllersConfig = ControllersConfig()
     runtime: RuntimeConfig = RuntimeConfig()
     sweep: SweepConfig | None = None

@@ -18,6 +18,7 @@ import dataclasses
 import math
 import types
 import typing
+from collections.abc import Mapping
 from typing import Any, Literal, TypeVar, Union, get_args, get_origin
 
 from tdc_hil.errors import ConfigError
@@ -198,25 +199,28 @@ class Loader:
         return obj
 
 
-def field_type(cls: Any, dotted: list[str]) -> Any:
-    """The declared type at a dotted path below ``cls``, or raise KeyError naming the first bad part."""
+def field_at(cls: Any, dotted: list[str]) -> tuple[Any, Mapping[str, Any]]:
+    """The declared type and the field's metadata (bounds, unit, doc) at a dotted path below ``cls``;
+    ``KeyError`` naming the first part that does not exist. The one walker of the schema: overrides,
+    sweep parameters and report labels all go through it."""
     tp: Any = cls
+    meta: Mapping[str, Any] = {}
     for i, part in enumerate(dotted):
         tp = _strip_optional(tp)
         if get_origin(tp) is dict:
-            tp = get_args(tp)[1]
+            tp, meta = get_args(tp)[1], {}
             continue
         candidates = _dataclass_options(tp)
         if not candidates:
             raise KeyError(".".join(dotted[: i + 1]))
         for c in candidates:
-            hints = typing.get_type_hints(c)
-            if part in hints:
-                tp = hints[part]
+            fields = {f.name: f for f in dataclasses.fields(c)}
+            if part in fields:
+                tp, meta = typing.get_type_hints(c)[part], fields[part].metadata
                 break
         else:
             raise KeyError(".".join(dotted[: i + 1]))
-    return tp
+    return tp, meta
 
 
 def _strip_optional(tp: Any) -> Any:

@@ -17,7 +17,18 @@ import shutil
 import subprocess
 
 from tdc_hil.errors import UserError
-from tdc_hil.wire.ports import namespace_is_isolated
+
+
+def namespace_is_isolated() -> bool:
+    """True when this network namespace has no interface but loopback (multicast cannot leave)."""
+    import socket
+
+    try:
+        names = [name for _, name in socket.if_nameindex()]  # this namespace's links (sysfs may not be)
+    except OSError:
+        return False
+    return all(n == "lo" for n in names)
+
 
 SETUP = "ip link set lo up && ip route add 239.0.0.0/8 dev lo && exec \"$@\""
 

@@ -1,9 +1,9 @@
-"""Real-time process set-up and the absolute-deadline wait.
+"""Real-time process set-up, shared by the controller and the drive process.
 
 ``setup_realtime`` asks for SCHED_FIFO, locks memory (mlockall) and pins the CPU when permitted and
-returns one note per thing it could not do, so the caller can say so once. ``DeadlineClock`` waits
-for absolute deadlines (``deadline += period``, never ``sleep(period)``): it sleeps until ``spin``
-seconds before the deadline, then spins on ``perf_counter``.
+returns one note per thing it could not do, so the caller can say so once. ``gc_held`` keeps the
+garbage collector out of a loop. (The absolute-deadline wait is the loop's clock:
+:class:`tdc_hil.loop.clock.PerfClock`.)
 """
 
 from __future__ import annotations
@@ -12,7 +12,6 @@ import ctypes
 import ctypes.util
 import gc
 import os
-import time
 from collections.abc import Iterator
 from contextlib import contextmanager
 
@@ -53,26 +52,3 @@ def gc_held() -> Iterator[None]:
         gc.unfreeze()
         if was:
             gc.enable()
-
-
-class DeadlineClock:
-    """Absolute deadlines from ``start``: deadline k is ``start + k * period``."""
-
-    def __init__(self, period: float, spin: float) -> None:
-        self.period = period
-        self.spin = spin
-        self.start = time.perf_counter()
-
-    def deadline(self, k: int) -> float:
-        return self.start + k * self.period
-
-    def wait_until(self, deadline: float) -> float:
-        """Sleep, then spin, until ``deadline``; returns the time it returned (perf_counter s)."""
-        now = time.perf_counter()
-        remaining = deadline - now - self.spin
-        if remaining > 0:
-            time.sleep(remaining)
-        now = time.perf_counter()
-        while now < deadline:
-            now = time.perf_counter()
-        return now

@@ -3,6 +3,9 @@
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+from typing import Any, Protocol
+
 from tdc_hil.config.experiment import CARTESIAN_CONTROLLERS, Experiment
 from tdc_hil.errors import ConfigError
 from tdc_hil.laws.afc import Afc
@@ -12,11 +15,21 @@ from tdc_hil.laws.pid import Pid
 from tdc_hil.laws.tdc import Ifbic, Tdcivf, impedance_gains
 from tdc_hil.laws.trajectories import Circle, Joints, Trajectory, make_trajectory
 
-LAWS: dict[str, type[ControlLaw]] = {"pid": Pid, "afc": Afc, "ifbic": Ifbic, "tdcivf": Tdcivf}
+
+class LawClass(Protocol):
+    """How every law is built: its settings, the period L, the trajectory, the command clamp, the task,
+    and the joints (with the link lengths where an impedance task measures the end-effector force)."""
+
+    def __call__(self, cfg: Any, period: float, trajectory: Trajectory, command_limit: float,
+                 impedance: bool = False, *, joints: int = 1,
+                 link_lengths: Sequence[float] | None = None) -> ControlLaw: ...
+
+
+LAWS: dict[str, LawClass] = {"pid": Pid, "afc": Afc, "ifbic": Ifbic, "tdcivf": Tdcivf}
 """The joint-space laws (config.JOINT_CONTROLLERS)."""
-CARTESIAN_LAWS: dict[str, type[ControlLaw]] = {"cartesian_ifbic": CartesianIfbic, "cartesian_tdcivf": CartesianTdcivf}
+CARTESIAN_LAWS: dict[str, LawClass] = {"cartesian_ifbic": CartesianIfbic, "cartesian_tdcivf": CartesianTdcivf}
 """The Cartesian laws (config.CARTESIAN_CONTROLLERS)."""
-ALL_LAWS: dict[str, type[ControlLaw]] = {**LAWS, **CARTESIAN_LAWS}
+ALL_LAWS: dict[str, LawClass] = {**LAWS, **CARTESIAN_LAWS}
 
 
 def _trajectory_for(name: str, exp: Experiment, joints: int) -> Trajectory:
@@ -53,7 +66,7 @@ def make_law(name: str, exp: Experiment) -> ControlLaw:
     cfg = exp.controller(name)
     trajectory = _trajectory_for(name, exp, joints)
     try:
-        return cls(  # type: ignore[call-arg]
+        return cls(
             cfg, exp.period, trajectory, exp.experiment.command_limit, exp.experiment.task == "impedance",
             joints=joints, link_lengths=lengths,
         )

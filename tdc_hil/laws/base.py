@@ -20,12 +20,13 @@ from __future__ import annotations
 import math
 import operator
 from abc import ABC, abstractmethod
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any, ClassVar
 
 import numpy as np
 
+from tdc_hil.laws.kinematics import joint_torque
 from tdc_hil.laws.trajectories import Trajectory
 
 
@@ -90,14 +91,11 @@ def all_finite(value: Any) -> bool:
     return bool(np.all(np.isfinite(value)))
 
 
-def joint_torque(theta: Any, force: Any, lengths: tuple[float, float]) -> np.ndarray:
-    """tau = J^T(theta) F for the planar two-link arm (eq. 45), on floats."""
-    t1 = float(theta[0])
-    t12 = t1 + float(theta[1])
-    l1, l2 = lengths
-    s1, c1, s12, c12 = math.sin(t1), math.cos(t1), math.sin(t12), math.cos(t12)
-    fx, fy = float(force[0]), float(force[1])
-    return np.array([(-l1 * s1 - l2 * s12) * fx + (l1 * c1 + l2 * c12) * fy, -l2 * s12 * fx + l2 * c12 * fy])
+def as_list(value: Any) -> list[float]:
+    """A law's per-joint value as a list of floats: ``[value]`` for one joint, the array's items for n."""
+    if isinstance(value, float):
+        return [value]
+    return [float(v) for v in value]
 
 
 class BackwardDifference:
@@ -178,6 +176,7 @@ class ControlLaw(ABC):
         self.interaction_torque: Any = zero()
         self.torque: Any = zero()
         names = tuple(self.term_names)
+        self._get_terms: Callable[[Any], tuple[Any, ...]]
         if len(names) > 1:
             self._get_terms = operator.attrgetter(*names)   # one C call per tick instead of a getattr each
         else:

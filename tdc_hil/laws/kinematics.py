@@ -29,6 +29,7 @@ __all__ = [
     "inverse",
     "jacobian",
     "jacobian_dot",
+    "joint_torque",
     "rotation",
     "sensor_to_base",
     "tool_angle",
@@ -48,6 +49,13 @@ def jacobian(theta: Any, lengths: Any) -> np.ndarray:
     l1, l2 = float(lengths[0]), float(lengths[1])
     s1, c1, s12, c12 = math.sin(t1), math.cos(t1), math.sin(t12), math.cos(t12)
     return np.array([[-l1 * s1 - l2 * s12, -l2 * s12], [l1 * c1 + l2 * c12, l2 * c12]])
+
+
+def joint_torque(theta: Any, force: Any, lengths: Any) -> np.ndarray:
+    """``tau = J^T(theta) F`` (2,): the joint torques a tip force ``F`` (base frame) does work with (eq. 45)."""
+    jac = jacobian(theta, lengths)
+    fx, fy = float(force[0]), float(force[1])
+    return np.array([jac[0, 0] * fx + jac[1, 0] * fy, jac[0, 1] * fx + jac[1, 1] * fy])
 
 
 def jacobian_dot(theta: Any, theta_dot: Any, lengths: Any) -> np.ndarray:

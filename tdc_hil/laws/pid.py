@@ -16,7 +16,7 @@ class Pid(ControlLaw):
 
     name = "pid"
     equations = "eq. (38)"
-    term_names = ("p_torque", "i_torque", "d_torque", "error_integral")
+    term_names: tuple[str, ...] = ("p_torque", "i_torque", "d_torque", "error_integral")
 
     def __init__(self, cfg: PidConfig, period: float, trajectory: Trajectory, command_limit: float,
                  impedance: bool = False, *, joints: int = 1, link_lengths: Sequence[float] | None = None) -> None:

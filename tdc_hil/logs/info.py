@@ -6,7 +6,7 @@ from typing import Any
 
 import numpy as np
 
-from tdc_hil.logs.metrics import error_metrics, error_unit, percentiles_us, tracking
+from tdc_hil.logs.metrics import error_metrics, error_unit, percentiles_us
 from tdc_hil.logs.reader import read_log
 from tdc_hil.logs.writer import FRAMES_TOPIC, TICK_TOPIC
 
@@ -56,24 +56,3 @@ def log_info(path: str) -> dict[str, Any]:
     return out
 
 
-def render_info(info: dict[str, Any]) -> str:
-    lines = [
-        f"log         {info['mcap']}",
-        f"controller  {info['controller']}   experiment {info['experiment']}   mode {info['mode']}   bus {info['bus']}",
-        f"started     {info['start_time']}   seed {info['seed']}   drive pid {info['drive_pid']}",
-        f"ticks       {info['ticks']} of {info['ticks_planned']} planned, {info['duration_s']:.3f} s"
-        + ("" if info["complete"] else "   (file truncated: recovered what was complete)"),
-    ]
-    mx, mean, rms, unit = tracking(info)
-    if mx is not None:
-        lines.append(f"error       max {mx:.6f} {unit}   mean {mean:.6f} {unit}   rms {rms:.6f} {unit}")
-    t = info["timing"]
-    late = t["lateness_us"]
-    lines.append(f"timing      lateness p50/p99/max {late['p50']}/{late['p99']}/{late['max']} us   rtt p50/p99/max "
-                 f"{t['rtt_us']['p50']}/{t['rtt_us']['p99']}/{t['rtt_us']['max']} us   lost {t['lost_replies']}")
-    lines.append("topics      " + "   ".join(f"{k}: {v}" for k, v in info["topics"].items())
-                 + f"   (frames tx {info['frames']['tx']}, rx {info['frames']['rx']})")
-    lines.append("metadata    " + ", ".join(info["metadata"]))
-    if info["fault"]:
-        lines.append(f"fault       {info['fault'].get('message', info['fault'])}")
-    return "\n".join(lines)

@@ -107,6 +107,11 @@ class McapSink:
         self._buf += _REC_BLOB.pack(b"H", len(header)) + header
         self._flush()
 
+    @property
+    def pid(self) -> int:
+        """The writer process's pid (its CPU is counted per tick)."""
+        return self.proc.pid
+
     # frame listener(timestamp, id, data, is_tx)
     def __call__(self, ts: float, fid: int, data: bytes, is_tx: bool) -> None:
         self._buf += _REC_FRAME.pack(b"F", int(ts * 1e9), fid & 0xFFFFFFFF, len(data), is_tx, data)

@@ -2,7 +2,7 @@
 
 Drive placement:
 
-* embedded (no bus spec): the drive lives in this process on python-can's virtual bus. In lockstep
+* embedded (no bus spec): the drive lives in this process on the in-process link. In lockstep
   it is serviced cooperatively between the controller's sends and receives (deterministic, no
   threads); in realtime it runs in a thread.
 * ``spawn``: ``python -m firmware_sim`` as a child process with the experiment's plant, started
@@ -13,6 +13,7 @@ Drive placement:
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import os
 import signal
 import subprocess
@@ -28,11 +29,21 @@ from typing import Literal
 import yaml
 
 from tdc_hil.config.experiment import DrivePlantFile, Experiment
-from tdc_hil.errors import BenchFault, UserError
+from tdc_hil.config.schema import to_plain
+from tdc_hil.errors import BenchFault, BenchTimeout, UserError
 from tdc_hil.host import procfs, rt
-from tdc_hil.laws import make_law
-from tdc_hil.loop.controller import ControllerNode, Mode, RunResult, TickSink
-from tdc_hil.wire.ports import BusPort, BusSpec, embedded_channel, open_bus, open_embedded
+from tdc_hil.laws import ControlLaw, make_law
+from tdc_hil.logs.metrics import TrackingError, error_unit
+from tdc_hil.logs.writer import McapSink
+from tdc_hil.loop.clock import Clock, PerfClock
+from tdc_hil.loop.controller import ControllerNode, Mode, TickSink
+from tdc_hil.loop.link import Link
+from tdc_hil.loop.profile import DriveProfile
+from tdc_hil.loop.result import CpuPerTick, RunResult, timing_of
+from tdc_hil.loop.tdc.profile import TdcProfile
+from tdc_hil.wire.busload import BusLoadMeter
+from tdc_hil.wire.embedded import EmbeddedPort, embedded_channel, open_embedded
+from tdc_hil.wire.ports import BusSpec, open_bus
 
 DriveMode = Literal["spawn", "external"]
 
@@ -42,8 +53,6 @@ def drive_file_for(exp: Experiment) -> DrivePlantFile:
 
 
 def write_drive_file(exp: Experiment, directory: str) -> str:
-    from tdc_hil.config.schema import to_plain
-
     path = os.path.join(directory, "drive.yaml")
     with open(path, "w", encoding="utf-8") as f:
         yaml.safe_dump(to_plain(drive_file_for(exp)), f, sort_keys=False)
@@ -65,7 +74,7 @@ class DriveHandle:
 
 
 @contextlib.contextmanager
-def embedded_drive(exp: Experiment, mode: Mode) -> Iterator[tuple[BusPort, Callable[[], None] | None, DriveHandle]]:
+def embedded_drive(exp: Experiment, mode: Mode) -> Iterator[tuple[EmbeddedPort, Callable[[], None] | None, DriveHandle]]:
     """The drive in this process; yields (controller port, pump or None, handle)."""
     from firmware_sim.drive import DriveNode
     from firmware_sim.main import DRIVE_PRIORITY, DriveLoop
@@ -142,7 +151,7 @@ def spawned_drive(exp: Experiment, spec: BusSpec, mode: Mode) -> Iterator[DriveH
                     raise BenchFault("no_drive", f"the drive process exited with status {proc.returncode} "
                                      f"before it opened bus {spec.text}{drive_said(stop())}")
                 if time.monotonic() > deadline:
-                    raise BenchFault("no_drive", f"the drive process did not open bus {spec.text} within "
+                    raise BenchTimeout("no_drive", f"the drive process did not open bus {spec.text} within "
                                      f"{timeout:g} s (runtime.drive_start_timeout)")
                 time.sleep(0.01)
 
@@ -154,47 +163,64 @@ def spawned_drive(exp: Experiment, spec: BusSpec, mode: Mode) -> Iterator[DriveH
                 stop()
 
 
+SinkFactory = Callable[[tuple[str, ...], "int | None"], "TickSink | None"]
+"""sink_factory(tick fields, drive pid) -> where the run's ticks go (an MCAP log also hears every frame)"""
+
+
 def run_one(exp: Experiment, controller: str, spec: BusSpec, mode: Mode, drive: DriveMode = "spawn",
-            sink_factory: Callable[[ControllerNode, int | None], TickSink] | None = None,
-            stop_requested: Callable[[], bool] = lambda: False,
-            notes: list[str] | None = None) -> tuple[RunResult, ControllerNode]:
+            sink_factory: SinkFactory | None = None, stop_requested: Callable[[], bool] = lambda: False,
+            notes: list[str] | None = None, clock: Clock | None = None) -> tuple[RunResult, ControllerNode]:
     """Run ``controller`` once; returns its result (with ``fault`` set if the bench failed safe)."""
     law = make_law(controller, exp)
     notes = notes if notes is not None else []
+    clock = clock or PerfClock(exp.runtime.spin)
     if spec.embedded:
         if drive == "external":
             raise UserError("--drive external needs a --bus (the embedded bench has its own drive)")
-        ctx = embedded_drive(exp, mode)
-        with ctx as (port, pump, handle):
-            return _run(exp, law, port, mode, pump, handle, "embedded", sink_factory, stop_requested, notes)
+        with embedded_drive(exp, mode) as (embedded, pump, handle):
+            return _run(exp, law, Link(embedded, clock, pump), mode, handle, "embedded", sink_factory,
+                        stop_requested, notes)
     port = open_bus(spec)
     try:
+        link = Link(port, clock)
         if drive == "spawn":
             with spawned_drive(exp, spec, mode) as handle:
                 handle.wait_ready(exp.runtime.drive_start_timeout, stop_requested)
                 try:
-                    return _run(exp, law, port, mode, None, handle, spec.text, sink_factory, stop_requested, notes)
+                    return _run(exp, law, link, mode, handle, spec.text, sink_factory, stop_requested, notes)
                 except BenchFault as exc:
                     if exc.cause == "no_drive":
-                        raise BenchFault("no_drive", f"{exc}{drive_said(handle.stop())}") from exc
+                        raise BenchTimeout("no_drive", f"{exc}{drive_said(handle.stop())}") from exc
                     raise
-        return _run(exp, law, port, mode, None, DriveHandle(None, lambda: ""), spec.text, sink_factory,
-                    stop_requested, notes)
+        return _run(exp, law, link, mode, DriveHandle(None, lambda: ""), spec.text, sink_factory, stop_requested,
+                    notes)
     finally:
         port.close()
 
 
-def _run(exp: Experiment, law, port: BusPort, mode: Mode, pump, handle: DriveHandle, bus: str,  # type: ignore[no-untyped-def]
-         sink_factory, stop_requested, notes: list[str]) -> tuple[RunResult, ControllerNode]:
-    node = ControllerNode(exp, law, port, mode, None, pump, stop_requested)
-    sink = sink_factory(node, handle.pid) if sink_factory is not None else None
+def make_profile(exp: Experiment, link: Link, mode: Mode) -> DriveProfile:
+    """The experiment's drive profile on ``link``."""
+    return TdcProfile(exp, link, mode)
+
+
+def _run(exp: Experiment, law: ControlLaw, link: Link, mode: Mode, handle: DriveHandle, bus: str,
+         sink_factory: SinkFactory | None, stop_requested: Callable[[], bool],
+         notes: list[str]) -> tuple[RunResult, ControllerNode]:
+    profile = make_profile(exp, link, mode)
+    node = ControllerNode(exp, law, profile, link.clock, mode, None, stop_requested)
+    meter = BusLoadMeter()
+    link.port.listeners.append(meter)
+    sink = sink_factory(node.fields, handle.pid) if sink_factory is not None else None
+    logger_pid = None
     if sink is not None:
         node.sink = sink
+        if isinstance(sink, McapSink):  # the log hears every frame too
+            link.port.listeners.append(sink)
+            logger_pid = sink.pid
     if mode == "realtime":
         notes.extend(rt.setup_realtime(exp.runtime.realtime_priority, exp.runtime.cpu))
     other = handle.pid if handle.pid not in (None, os.getpid()) else None
-    logger = getattr(sink, "proc", None)
-    pids = (other, logger.pid if logger else None)
+    pids = (other, logger_pid)
     before: list[float | None] = [None, None]
     cpu0 = 0.0
 
@@ -203,19 +229,23 @@ def _run(exp: Experiment, law, port: BusPort, mode: Mode, pump, handle: DriveHan
         before = [procfs.cpu_seconds(p) if p else None for p in pids]
         cpu0 = time.process_time()
 
-    rows, fault = node.run(started)
+    record = node.run(started)
     cpu = time.process_time() - cpu0 if cpu0 else 0.0
     after = [procfs.cpu_seconds(p) if p else None for p in pids]
     notes.extend(node.notes)
-    result = node.summarise(rows, fault, handle.pid, bus)
-    ticks = max(result.ticks, 1)
+    frames = profile.frames()
+    n = record.error.shape[0]
+    ticks = max(n, 1)
     per_tick = [None if a is None or b is None else round((a - b) / ticks * 1e6, 2) for a, b in zip(after, before)]
-    result.timing["cpu_us_per_tick"] = {
-        "controller": round(cpu / ticks * 1e6, 2),
-        "drive": per_tick[0] if other else None,  # embedded: inside the controller's figure
-        "logger": per_tick[1],
-    }
-    return result, node
+    cpu_per_tick = CpuPerTick(round(cpu / ticks * 1e6, 2), per_tick[0] if other else None, per_tick[1])
+    timing = timing_of(n, record.lateness, record.rtt, record.ended - record.started, exp.period,
+                       mode == "realtime", frames["late_replies"])
+    return RunResult(
+        controller=law.name, experiment=exp.experiment.name, mode=mode, bus=bus, ticks=n,
+        tracking=TrackingError.of(record.error, error_unit(law.name)),
+        timing=dataclasses.replace(timing, cpu_us_per_tick=cpu_per_tick),
+        bus_load_pct=round(meter.load_percent(ticks * exp.period), 3), frames=frames, drive_pid=handle.pid,
+        fault=record.fault), node
 
 
 def default_experiment() -> Path:

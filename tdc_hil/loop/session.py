@@ -16,7 +16,8 @@ from tdc_hil.config.experiment import Experiment
 from tdc_hil.errors import BenchFault, UserError
 from tdc_hil.logs.writer import McapSink
 from tdc_hil.loop.bench import DriveMode, run_one
-from tdc_hil.loop.controller import ControllerNode, Mode, RunResult
+from tdc_hil.loop.controller import Mode
+from tdc_hil.loop.result import RunResult
 from tdc_hil.wire.ports import BusSpec
 
 DEFAULT_LOG_DIR = "logs"
@@ -83,19 +84,16 @@ def run_experiment(exp: Experiment, controllers: tuple[str, ...], spec: BusSpec,
         sinks: list[McapSink] = []
         started = time.time()
 
-        def make_sink(node: ControllerNode, drive_pid: int | None, name: str = name, started: float = started,
+        def make_sink(fields: tuple[str, ...], drive_pid: int | None, name: str = name, started: float = started,
                       sinks: list[McapSink] = sinks) -> McapSink | None:
-            if not log:
-                return None
             path = str(out / log_name(exp, name, started))
-            sink = McapSink(path, node.fields, run_metadata(exp, name, spec, mode, drive_pid, started, node.fields,
-                                                          experiment_path, overrides or []))
-            node.port.listeners.append(sink)
+            sink = McapSink(path, fields, run_metadata(exp, name, spec, mode, drive_pid, started, fields,
+                                                     experiment_path, overrides or []))
             sinks.append(sink)
             return sink
 
         try:
-            result, node = run_one(exp, name, spec, mode, drive, make_sink if log else None, stop_requested, notes)
+            result, _ = run_one(exp, name, spec, mode, drive, make_sink if log else None, stop_requested, notes)
         except (BenchFault, UserError) as exc:
             # a UserError here is the bench refusing the run (a drive on the other clock): no torque was sent
             cause = exc.cause if isinstance(exc, BenchFault) else "refused"

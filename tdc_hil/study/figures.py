@@ -10,13 +10,19 @@ units and a legend.
 from __future__ import annotations
 
 from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
-from tdc_hil.study.report import law_label
+from tdc_hil.errors import UserError, output_file
+from tdc_hil.logs.compare import read_runs
+from tdc_hil.logs.reader import RunLog
+from tdc_hil.study.measures import cooperation_phases, impedance_error_norm
+from tdc_hil.study.naming import law_label
 
 LINE_STYLES = ("-", "--", "-.", ":")
 # the chapter's Fig. 12: dotted PID, dashed PID with AFC, solid TDCIVF
@@ -107,24 +113,73 @@ def ivf_figure(cases: Sequence[Any], title: str) -> Figure:
 
 
 def trajectory_figure(cases: Sequence[Any], title: str) -> Figure:
-    """(a) desired trajectory and the measured positions, (b) tracking errors (Fig. 12)."""
+    """The chapter's Fig. 12: (a) the desired trajectory and the measured positions, (b) the tracking
+    errors; laws told apart by line style (dotted PID, dashed PID + AFC, solid TDCIVF), the desired
+    trajectory drawn once per experiment. ``tdc-hil compare --plot`` and the sweep report both draw it."""
     fig = Figure(figsize=(8.0, 6.5), layout="constrained")
     ax_pos, ax_err = fig.subplots(2, 1, sharex=True)
-    if cases:
-        ax_pos.plot(_col(cases[0], "t"), _col(cases[0], "theta_d"), color="black", linewidth=1.6, alpha=0.5,
-                    label=r"desired $\theta_d$")
+    experiments = list(dict.fromkeys(c.experiment for c in cases))
+    for name in experiments:
+        first = next(c for c in cases if c.experiment == name)
+        label = "desired" if len(experiments) == 1 else f"desired ({name})"
+        ax_pos.plot(_col(first, "t"), _col(first, "theta_d"), color="black", linewidth=1.6, alpha=0.5, label=label,
+                    zorder=1)
+    used: set[str] = set()
     for i, c in enumerate(cases):
         style = LAW_STYLES.get(c.controller, LINE_STYLES[i % len(LINE_STYLES)])
+        if style in used:  # the same law twice: still told apart
+            style = next((s for s in LINE_STYLES if s not in used), style)
+        used.add(style)
         t = _col(c, "t")
-        ax_pos.plot(t, _col(c, "theta"), linestyle=style, color=f"C{i % 10}", linewidth=1.1, label=c.label)
+        ax_pos.plot(t, _col(c, "theta"), linestyle=style, color=f"C{i % 10}", linewidth=1.1, label=c.label, zorder=2)
         ax_err.plot(t, _col(c, "error"), linestyle=style, color=f"C{i % 10}", linewidth=1.1, label=c.label)
     ax_err.axhline(0.0, color="black", linewidth=0.5)
-    ax_pos.set_ylabel(r"position $\theta$ [rad]")
-    ax_err.set_ylabel(r"tracking error $\theta_d - \theta$ [rad]")
+    ax_pos.set_ylabel("position [rad]")
+    ax_err.set_ylabel("tracking error [rad]")
     ax_pos.set_title("(a) desired trajectory and measured position")
     ax_err.set_title("(b) comparison of tracking performance")
     _finish_time(ax_pos, ax_err)
     fig.suptitle(title)
+    return fig
+
+
+@dataclass(frozen=True)
+class LogCase:
+    """A log drawn on its own (``compare --plot``): what the figure builders need of a case."""
+
+    log: RunLog
+    label: str
+
+    @property
+    def controller(self) -> str:
+        return self.log.controller
+
+    @property
+    def experiment(self) -> str:
+        return self.log.experiment
+
+
+def log_labels(logs: Sequence[RunLog]) -> list[str]:
+    """Each run's name in a legend: the law (with its experiment when several), the file when a law repeats."""
+    several_experiments = len({log.experiment for log in logs}) > 1
+    labels = [f"{log.controller} ({log.experiment})" if several_experiments else log.controller for log in logs]
+    for i, label in enumerate(labels):
+        if labels.count(label) > 1:
+            labels[i] = f"{label} [{Path(logs[i].path).stem}]"
+    return labels
+
+
+def plot_compare(paths: Sequence[str], out_png: str) -> Figure:
+    """``tdc-hil compare --plot``: :func:`trajectory_figure` of the runs, written as PNG to ``out_png``."""
+    out = output_file(out_png)
+    logs = read_runs(paths)
+    cases = [LogCase(log, label) for log, label in zip(logs, log_labels(logs), strict=True)]
+    title = f"{' vs '.join(c.label for c in cases)} -- {', '.join(dict.fromkeys(c.experiment for c in cases))}"
+    fig = trajectory_figure(cases, title)
+    try:
+        save(fig, str(out))
+    except (OSError, ValueError) as exc:
+        raise UserError(f"{out_png}: cannot write the plot: {getattr(exc, 'strerror', None) or exc}") from exc
     return fig
 
 
@@ -158,7 +213,8 @@ def contact_figure(cases: Sequence[Any], title: str) -> Figure:
                 predicted = -kd * (_col(c, "theta_d") - _col(c, "theta"))
                 ax_tau.plot(t, predicted, color=f"C{i % 10}", linestyle=(0, (1, 1)), linewidth=0.8, alpha=0.7,
                             label=rf"$-K_d(\theta_d-\theta)$, {law_label(c.controller)}")
-        where = f", {mine[0].value_label}" if mine and getattr(mine[0], "value_label", "") else ""
+        shown = str(getattr(mine[0], "value_label", "")) if mine else ""
+        where = f", {shown}" if shown else ""
         letters = "abcdefghijklmnopqrstuvwxyz"
         ax_pos.set_title(f"({letters[j % 26]}) position against the wall{where}", fontsize="medium")
         ax_tau.set_title(f"({letters[(cols + j) % 26]}) interaction torque{where}", fontsize="medium")
@@ -192,8 +248,6 @@ def cooperation_figure(cases: Sequence[Any], title: str) -> Figure:
 
 def circle_figure(cases: Sequence[Any], title: str) -> Figure:
     """Fig. 10b: (a) the circle drawn in free space, desired and measured; (b) the tracking error."""
-    from tdc_hil.study.report import cooperation_phases
-
     fig = Figure(figsize=(11.0, 4.8), layout="constrained")
     ax_xy, ax_err = fig.subplots(1, 2)
     for i, c in enumerate(cases):
@@ -224,8 +278,6 @@ def circle_figure(cases: Sequence[Any], title: str) -> Figure:
 
 def impedance_error_figure(cases: Sequence[Any], title: str) -> Figure:
     """Fig. 10d: the norm of the impedance error, averaged over 0.1 s, against time."""
-    from tdc_hil.study.report import impedance_error_norm
-
     fig = Figure(figsize=(8.0, 4.5), layout="constrained")
     ax = fig.add_subplot()
     for i, c in enumerate(cases):

@@ -41,7 +41,19 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, TextIO
 
-from tdc_hil.errors import ConfigError, UserError
+from tdc_hil.config.experiment import CONTROLLER_NAMES
+from tdc_hil.config.files import experiment_from_dict
+from tdc_hil.config.paths import apply_overrides, parse_override
+from tdc_hil.config.yamlsafe import read_yaml
+from tdc_hil.errors import ConfigError, LogFileError, UserError
+from tdc_hil.logs.metrics import TrackingError
+from tdc_hil.logs.reader import read_log
+from tdc_hil.loop.session import run_experiment
+from tdc_hil.study.measures import case_metrics
+from tdc_hil.study.naming import case_name, safe
+from tdc_hil.study.report import collect_records, write_report
+from tdc_hil.study.tables import case_status
+from tdc_hil.wire.ports import parse_bus_spec
 
 DEFAULT_SWEEP_DIR = os.path.join("logs", "sweeps")
 PARTIAL_DIR = ".partial"
@@ -53,46 +65,12 @@ CASE_KEYS = ("max_abs_error_rad", "mean_abs_error_rad", "rms_error_rad", "max_ab
              "rms_error_m", "rms_torque_nm", "peak_torque_nm", "peak_ivf_torque_nm", "peak_injection_torque_nm", "ticks")
 
 
-# ------------------------------------------------------------------------------------ naming
-def format_value(value: Any) -> str | None:
-    """A sweep value as it appears in a case name (``20``, ``0.5``, ``1e-05``); None if not a scalar."""
-    if isinstance(value, bool):
-        return "true" if value else "false"
-    if isinstance(value, float) and value.is_integer() and abs(value) < 1e15:
-        return str(int(value))
-    if isinstance(value, (int, float)):
-        return repr(value)
-    if isinstance(value, str):
-        return value
-    return None
 
 
-def _safe(text: str) -> str:
-    return "".join(c if c.isalnum() or c in "._=+-" else "-" for c in text)
 
 
-def case_name(parameter: str | None, value: Any, controller: str, index: int = 0) -> str:
-    """``coulomb=20_ifbic``; ``tdcivf`` when there is no parameter; ``wall=v2_ifbic`` for a non-scalar."""
-    if parameter is None:
-        return _safe(controller)
-    key = parameter.split(".")[-1]
-    shown = format_value(value)
-    return _safe(f"{key}={shown if shown is not None else f'v{index}'}_{controller}")
 
 
-def parameter_value(config: dict[str, Any], parameter: str | None, controller: str) -> Any:
-    """The value the parameter path has in a resolved config (``controller.KEY``: the case's law)."""
-    if parameter is None:
-        return None
-    parts = parameter.split(".")
-    if parts[0] == "controller":
-        parts = ["controllers", controller, *parts[1:]]
-    node: Any = config
-    for part in parts:
-        if not isinstance(node, dict) or part not in node:
-            return None
-        node = node[part]
-    return node
 
 
 def case_hash(config: dict[str, Any], controller: str, mode: str, bus: str) -> str:
@@ -144,11 +122,6 @@ class SweepPlan:
 def plan_sweep(path: str, overrides: list[str] | None = None, out: str | None = None,
                mode: str = "lockstep", bus: str | None = None) -> SweepPlan:
     """Read the sweep file and resolve every case; every config error surfaces here, before any run."""
-    from tdc_hil.config.experiment import CONTROLLER_NAMES
-    from tdc_hil.config.files import experiment_from_dict
-    from tdc_hil.config.paths import apply_overrides, parse_override
-    from tdc_hil.config.yamlsafe import read_yaml
-    from tdc_hil.wire.ports import parse_bus_spec
 
     if mode not in MODES:
         raise UserError(f"--mode {mode!r}: expected one of {', '.join(MODES)}")
@@ -174,7 +147,7 @@ def plan_sweep(path: str, overrides: list[str] | None = None, out: str | None = 
                               f"(known: {', '.join(CONTROLLER_NAMES)})")
         base.controller(name)
     values: tuple[Any, ...] = sweep.values if sweep.parameter is not None else (None,)
-    exp_dir = Path(out or DEFAULT_SWEEP_DIR).absolute() / _safe(base.experiment.name)
+    exp_dir = Path(out or DEFAULT_SWEEP_DIR).absolute() / safe(base.experiment.name)
     plan = SweepPlan(str(path), base.experiment.name, base.experiment.description, sweep.figure, sweep.parameter,
                      tuple(sweep.values), tuple(controllers), mode, str(spec), exp_dir)
     seen: dict[str, int] = {}
@@ -206,9 +179,6 @@ def plan_sweep(path: str, overrides: list[str] | None = None, out: str | None = 
 # ------------------------------------------------------------------------------------ resume
 def completed_case(case: Case, mode: str, bus: str) -> dict[str, Any] | None:
     """The figures of ``case``'s existing log if it is a whole run of exactly this case, else None."""
-    from tdc_hil.errors import LogFileError
-    from tdc_hil.logs.reader import read_log
-    from tdc_hil.study.report import case_metrics
 
     p = Path(case.path)
     if not p.is_file():
@@ -244,11 +214,6 @@ def _worker_init() -> None:
 
 def run_case(spec: dict[str, Any], stop_requested: Callable[[], bool] | None = None) -> dict[str, Any]:
     """Run one case (in this process, a pool worker or a Dask worker) and return its figures."""
-    from tdc_hil.config.files import experiment_from_dict
-    from tdc_hil.logs.reader import read_log
-    from tdc_hil.loop.session import run_experiment
-    from tdc_hil.study.report import case_metrics
-    from tdc_hil.wire.ports import parse_bus_spec
 
     started = time.perf_counter()
     stop = stop_requested or _stop_requested
@@ -423,7 +388,6 @@ def run_sweep(plan: SweepPlan, *, jobs: int = 1, executor: str = "local", schedu
               force: bool = False, stop_requested: Callable[[], bool] = lambda: False,
               progress: Progress | None = None, report: bool = True) -> dict[str, Any]:
     """Run (or resume) every case of ``plan``, write the report, return the ``--json`` document."""
-    from tdc_hil.study.report import collect_records, write_report
 
     if executor not in EXECUTORS:
         raise UserError(f"--executor {executor!r}: expected one of {', '.join(EXECUTORS)}")
@@ -456,8 +420,8 @@ def run_sweep(plan: SweepPlan, *, jobs: int = 1, executor: str = "local", schedu
             case = by_name[spec["name"]]
             notes.extend(figures.get("notes", []))
             entries[case.name] = case_entry(case, figures, False)
-            status = _status(figures.get("fault"), False)
-            detail = figures.get("fault") if status == "FAULT" else \
+            status = case_status(figures.get("fault"), False)
+            detail = str(figures["fault"]) if status == "FAULT" else \
                 f"{_brief(figures)}, {figures.get('elapsed_s', 0):.1f} s"
             prog.case_done(case.name, status, detail)
     finally:
@@ -486,42 +450,13 @@ def run_sweep(plan: SweepPlan, *, jobs: int = 1, executor: str = "local", schedu
     return doc
 
 
-def _status(fault: str | None, resumed: bool) -> str:
-    if fault:
-        return "interrupted" if str(fault).startswith("interrupted") else "FAULT"
-    return "resumed" if resumed else "ran"
 
 
 def _brief(figures: dict[str, Any]) -> str:
-    from tdc_hil.logs.metrics import tracking
 
-    m, _, _, unit = tracking(figures)
-    return f"max|e| {m:.6f} {unit}" if isinstance(m, float) else ""
-
-
-def render_sweep(doc: dict[str, Any]) -> str:
-    """The terminal table of a sweep."""
-    from tdc_hil.study.tables import table
-
-    param = doc.get("parameter")
-    from tdc_hil.logs.metrics import tracking
-
-    headers = ["case", "controller", *([param] if param else []), "max|e|", "mean|e|", "rms e",
-               "rms tau Nm", "peak ivf Nm", "ticks", "status"]
-    rows = []
-    for c in doc["cases"]:
-        status = _status(c.get("fault"), c["resumed"])
-        shown = [format_value(v) or json.dumps(v) for v in c["params"].values()]
-        mx, mean, rms, unit = tracking(c)
-        rows.append([c["name"], c["controller"], *shown, f"{_f(mx, '.6f')} {unit}",
-                     f"{_f(mean, '.6f')} {unit}", f"{_f(rms, '.6f')} {unit}", _f(c["rms_torque_nm"], ".3f"),
-                     _f(c["peak_ivf_torque_nm"], ".3f"), c["ticks"] if c["ticks"] is not None else "-", status])
-    out = table(headers, rows)
-    out += f"\nlogs: {doc['out']}"
-    if doc.get("report"):
-        out += f"\nreport: {doc['report']}"
-    return out
+    e = TrackingError.from_json(figures)
+    return f"max|e| {e.max:.6f} {e.unit}" if isinstance(e.max, float) else ""
 
 
-def _f(v: Any, spec: str) -> str:
-    return "-" if v is None else format(v, spec) if isinstance(v, float) else str(v)
+
+

@@ -1,20 +1,23 @@
-"""Plain-text tables for the terminal."""
+"""What every command prints on the terminal: plain-text tables, and the one number formatter."""
 
 from __future__ import annotations
 
+import json
 from collections.abc import Sequence
 from typing import Any
 
-from tdc_hil.logs.metrics import tracking
-from tdc_hil.loop.controller import RunResult
+from tdc_hil.logs.metrics import TrackingError
+from tdc_hil.loop.result import RunResult
+from tdc_hil.study.naming import format_value
 
 
-def _fmt(v: Any, spec: str = ".6f") -> str:
-    if v is None:
+def fmt(value: Any, spec: str = ".6f") -> str:
+    """A figure in a table: ``-`` for none, a float by ``spec`` (``nan`` and ``inf`` as such), the rest as text."""
+    if value is None:
         return "-"
-    if isinstance(v, float):
-        return format(v, spec)
-    return str(v)
+    if isinstance(value, float):
+        return format(value, spec)
+    return str(value)
 
 
 def table(headers: Sequence[str], rows: Sequence[Sequence[Any]]) -> str:
@@ -29,18 +32,94 @@ def table(headers: Sequence[str], rows: Sequence[Sequence[Any]]) -> str:
 
 
 def run_table(results: Sequence[RunResult]) -> str:
+    """``tdc-hil run``: one row per law."""
     headers = ["controller", "max|e|", "mean|e|", "rms e", "ticks", "rate Hz",
                "late p99 us", "rtt p50 us", "rtt p99 us", "lost", "bus %"]
     rows = []
     for r in results:
-        t = r.timing
-        mx, mean, rms, unit = tracking(r.metrics)
-        rows.append([r.controller, f"{_fmt(mx)} {unit}", f"{_fmt(mean)} {unit}", f"{_fmt(rms)} {unit}", r.ticks,
-                     _fmt(t["rate_hz"], ".1f"),
-                     _fmt(t["lateness_us"]["p99"], ".1f"), _fmt(t["rtt_us"]["p50"], ".1f"),
-                     _fmt(t["rtt_us"]["p99"], ".1f"), t["lost_replies"], _fmt(r.bus_load_pct, ".2f")])
+        t, e = r.timing, r.tracking
+        rows.append([r.controller, f"{fmt(e.max)} {e.unit}", f"{fmt(e.mean)} {e.unit}", f"{fmt(e.rms)} {e.unit}",
+                     r.ticks, fmt(t.rate_hz, ".1f"), fmt(t.lateness_us.p99, ".1f"), fmt(t.rtt_us.p50, ".1f"),
+                     fmt(t.rtt_us.p99, ".1f"), t.lost_replies, fmt(r.bus_load_pct, ".2f")])
     out = table(headers, rows)
     logs = [f"  {r.controller}: {r.mcap}" for r in results if r.mcap]
     if logs:
         out += "\nlogs:\n" + "\n".join(logs)
+    return out
+
+
+def render_compare(result: dict[str, Any]) -> str:
+    """A text table of :func:`compare_runs`' result, units in the headers."""
+    runs = result.get("runs", [])
+    units = {TrackingError.from_json(r).unit for r in runs}
+    shared = units.pop() if len(units) == 1 else None   # one unit: in the headers; mixed: with each value
+    u = f" [{shared}]" if shared else ""
+    headers = ["controller", "experiment", "ticks", f"max|e|{u}", f"mean|e|{u}", f"rms e{u}",
+               "rms tau [Nm]", "peak ivf [Nm]", "late p99 [us]", "rtt p50 [us]", "rtt p99 [us]",
+               "lost", "mode", "truncated"]
+    rows = []
+    for r in runs:
+        t = r["timing"]
+        e = TrackingError.from_json(r)
+        tail = "" if shared else f" {e.unit}"
+        rows.append([r["controller"], r["experiment"], r["ticks"], f"{fmt(e.max, '.6f')}{tail}",
+                     f"{fmt(e.mean, '.6f')}{tail}", f"{fmt(e.rms, '.6f')}{tail}",
+                     fmt(r["rms_torque_nm"], ".3f"), fmt(r["peak_ivf_torque_nm"], ".3f"),
+                     fmt(t["lateness_us"]["p99"], ".1f"), fmt(t["rtt_us"]["p50"], ".1f"),
+                     fmt(t["rtt_us"]["p99"], ".1f"), t["lost_replies"], t["mode"],
+                     "yes" if r["truncated"] else "no"])
+    out = table(headers, rows)
+    if runs:
+        out += "\nlogs:\n" + "\n".join(f"  {r['controller']}: {r['mcap']}" for r in runs)
+    return out
+
+
+def render_info(info: dict[str, Any]) -> str:
+    """``tdc-hil info``: what a log holds, a line per aspect."""
+    lines = [
+        f"log         {info['mcap']}",
+        f"controller  {info['controller']}   experiment {info['experiment']}   mode {info['mode']}   bus {info['bus']}",
+        f"started     {info['start_time']}   seed {info['seed']}   drive pid {info['drive_pid']}",
+        f"ticks       {info['ticks']} of {info['ticks_planned']} planned, {info['duration_s']:.3f} s"
+        + ("" if info["complete"] else "   (file truncated: recovered what was complete)"),
+    ]
+    e = TrackingError.from_json(info)
+    if e.max is not None:
+        lines.append(f"error       max {fmt(e.max)} {e.unit}   mean {fmt(e.mean)} {e.unit}   rms {fmt(e.rms)} {e.unit}")
+    t = info["timing"]
+    late = t["lateness_us"]
+    lines.append(f"timing      lateness p50/p99/max {late['p50']}/{late['p99']}/{late['max']} us   rtt p50/p99/max "
+                 f"{t['rtt_us']['p50']}/{t['rtt_us']['p99']}/{t['rtt_us']['max']} us   lost {t['lost_replies']}")
+    lines.append("topics      " + "   ".join(f"{k}: {v}" for k, v in info["topics"].items())
+                 + f"   (frames tx {info['frames']['tx']}, rx {info['frames']['rx']})")
+    lines.append("metadata    " + ", ".join(info["metadata"]))
+    if info["fault"]:
+        lines.append(f"fault       {info['fault'].get('message', info['fault'])}")
+    return "\n".join(lines)
+
+
+def case_status(fault: str | None, resumed: bool) -> str:
+    """How a sweep case ended: ran, resumed, FAULT or interrupted."""
+    if fault:
+        return "interrupted" if str(fault).startswith("interrupted") else "FAULT"
+    return "resumed" if resumed else "ran"
+
+
+def render_sweep(doc: dict[str, Any]) -> str:
+    """The terminal table of a sweep."""
+    param = doc.get("parameter")
+    headers = ["case", "controller", *([param] if param else []), "max|e|", "mean|e|", "rms e",
+               "rms tau Nm", "peak ivf Nm", "ticks", "status"]
+    rows = []
+    for c in doc["cases"]:
+        status = case_status(c.get("fault"), c["resumed"])
+        shown = [format_value(v) or json.dumps(v) for v in c["params"].values()]
+        e = TrackingError.from_json(c)
+        rows.append([c["name"], c["controller"], *shown, f"{fmt(e.max, '.6f')} {e.unit}",
+                     f"{fmt(e.mean, '.6f')} {e.unit}", f"{fmt(e.rms, '.6f')} {e.unit}", fmt(c["rms_torque_nm"], ".3f"),
+                     fmt(c["peak_ivf_torque_nm"], ".3f"), c["ticks"] if c["ticks"] is not None else "-", status])
+    out = table(headers, rows)
+    out += f"\nlogs: {doc['out']}"
+    if doc.get("report"):
+        out += f"\nreport: {doc['report']}"
     return out

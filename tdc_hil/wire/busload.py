@@ -71,3 +71,32 @@ def load_percent(frames: Iterable[tuple[int, bytes]], duration: float, bitrate: 
         return 0.0
     total = sum(frame_bits(i, d) for i, d in frames)
     return 100.0 * total / (bitrate * duration)
+
+
+class BusLoadMeter:
+    """A frame listener: counts frames per id and the exact bit length of the first few of each id.
+
+    Stuffing depends on the payload, so the first ``SAMPLES_PER_ID`` frames of each id are measured
+    exactly and their mean stands for the rest (the cyclic frames' payloads vary little).
+    """
+
+    SAMPLES_PER_ID = 64
+
+    def __init__(self) -> None:
+        self.count: dict[int, int] = {}
+        self.samples: dict[int, list[int]] = {}
+
+    def __call__(self, ts: float, fid: int, data: bytes, is_tx: bool) -> None:
+        n = self.count[fid] = self.count.get(fid, 0) + 1
+        if n <= self.SAMPLES_PER_ID and fid < 0x800:
+            self.samples.setdefault(fid, []).append(frame_bits(fid, data))
+
+    def load_percent(self, duration: float, bitrate: float = 1e6) -> float:
+        if duration <= 0:
+            return 0.0
+        bits = 0.0
+        for fid, n in self.count.items():
+            s = self.samples.get(fid)
+            per = (sum(s) / len(s)) if s else 130.0  # extended / remote / junk ids: roughly a full frame
+            bits += n * per
+        return 100.0 * bits / (bitrate * duration)

@@ -1,0 +1,105 @@
+"""A run's result: typed figures, and the one JSON form the CLI prints and the log's summary keeps."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from tdc_hil.logs.metrics import Percentiles, TrackingError
+
+
+@dataclass(frozen=True)
+class CpuPerTick:
+    """CPU time per tick of each process, from the first tick (µs; None where not measured: an
+    embedded drive runs inside the controller's figure, a run without a log has no writer)."""
+
+    controller: float
+    drive: float | None = None
+    logger: float | None = None
+
+    def as_json(self) -> dict[str, float | None]:
+        return {"controller": self.controller, "drive": self.drive, "logger": self.logger}
+
+
+@dataclass(frozen=True)
+class Timing:
+    """How the run kept time. Lateness is measured against absolute deadlines (realtime only); the
+    round trip is command sent to reply complete; a lost reply is one that never came, a late one
+    came after its tick had gone on."""
+
+    rate_hz: float
+    lateness_us: Percentiles
+    rtt_us: Percentiles
+    missed_deadlines: int
+    late_replies: int
+    lost_replies: int
+    wall_s: float
+    realtime_factor: float
+    cpu_us_per_tick: CpuPerTick | None = None
+
+    def as_json(self) -> dict[str, Any]:
+        out: dict[str, Any] = {
+            "rate_hz": self.rate_hz, "lateness_us": self.lateness_us.as_json(), "rtt_us": self.rtt_us.as_json(),
+            "missed_deadlines": self.missed_deadlines, "late_replies": self.late_replies,
+            "lost_replies": self.lost_replies, "wall_s": self.wall_s, "realtime_factor": self.realtime_factor,
+        }
+        if self.cpu_us_per_tick is not None:
+            out["cpu_us_per_tick"] = self.cpu_us_per_tick.as_json()
+        return out
+
+
+@dataclass
+class RunResult:
+    """One law's run against its drive: what it achieved, how it kept time, what the bus carried."""
+
+    controller: str
+    experiment: str
+    mode: str
+    bus: str
+    ticks: int
+    tracking: TrackingError
+    timing: Timing
+    bus_load_pct: float
+    frames: dict[str, int]
+    drive_pid: int | None
+    fault: str | None = None
+    mcap: str | None = None
+    extra: dict[str, Any] = field(default_factory=dict)
+
+    def as_json(self) -> dict[str, Any]:
+        out: dict[str, Any] = {"controller": self.controller, "experiment": self.experiment,
+                               **self.tracking.as_json(), "ticks": self.ticks, "mode": self.mode, "bus": self.bus,
+                               "timing": self.timing.as_json(), "bus_load_pct": self.bus_load_pct,
+                               "frames": self.frames, "drive_pid": self.drive_pid}
+        if self.fault:
+            out["fault"] = self.fault
+        if self.mcap is not None:
+            out["mcap"] = self.mcap
+        out.update(self.extra)
+        return out
+
+
+def timing_of(error_count: int, lateness: np.ndarray, rtt: np.ndarray, wall: float, period: float, realtime: bool,
+              late_replies: int) -> Timing:
+    """The timing figures of a run from its per-tick lateness and rtt (s) and its wall time."""
+    n = error_count
+    wall = max(wall, 1e-9)
+    if realtime and n > 1:
+        # tick k started at start + k L + lateness_k
+        span = (n - 1) * period + lateness[-1] - lateness[0]
+        rate = (n - 1) / span
+    else:
+        rate = n / wall
+    missed = int(np.isnan(rtt).sum())
+    return Timing(
+        rate_hz=round(float(rate), 3),
+        lateness_us=Percentiles.of(lateness) if realtime else Percentiles(),
+        rtt_us=Percentiles.of(rtt),
+        missed_deadlines=int((lateness >= period).sum()) if realtime else 0,
+        late_replies=late_replies,
+        lost_replies=max(0, missed - late_replies),
+        wall_s=round(wall, 4),
+        realtime_factor=round(n * period / wall, 3),
+    )

@@ -1,0 +1,87 @@
+"""Bring-up and disable for the ``tdc`` profile.
+
+Bring-up: wait for the drive's heartbeat (the handshake), refuse a drive on the other clock before
+any torque, reset a fault the drive reports, enable (up to three tries, a fault reset with each
+retry). Disable: one torque-off command, then the last frames read in so that the log holds every
+frame that crossed the bus.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import TYPE_CHECKING
+
+from tdc_hil.errors import BenchFault, BenchTimeout, UserError
+from tdc_hil.wire.frames import STATE_MASK, Control, DriveState, FaultCode
+
+if TYPE_CHECKING:
+    from tdc_hil.loop.tdc.profile import TdcProfile
+
+ENABLE_TRIES = 3
+REALTIME_ENABLE_TIMEOUT = 0.5  # s for the enable command's reply
+DISABLE_WAIT = {"realtime": 0.2, "lockstep": 1.0}  # s for the torque-off reply and the last frames
+
+
+def handshake(p: TdcProfile, timeout: float, stop_requested: Callable[[], bool]) -> None:
+    """Until the drive's heartbeat is heard; then its clock must be ours."""
+    clock, tracker = p.link.clock, p.tracker
+    deadline = clock.now() + timeout
+    while not tracker.heartbeat_seen:
+        if stop_requested():
+            raise BenchFault("interrupted", "interrupted during the handshake")
+        if clock.now() > deadline:
+            raise BenchTimeout("no_drive", f"no heartbeat from drive node {p.nodes[0]} within {timeout:g} s "
+                               f"on bus {p.link.port.spec}")
+        frame = p.link.recv(0.05)
+        if frame is not None:
+            tracker.take(frame[0], frame[1])
+    drive_mode = "lockstep" if tracker.drive_lockstep else "realtime"
+    if drive_mode != p.mode:
+        # a realtime drive under a lockstep controller integrates wall time between commands the
+        # law takes for one period apart (an unstable loop); a lockstep drive under a realtime
+        # controller freezes time whenever a command is late. Refused before any torque.
+        raise UserError(f"drive node {p.nodes[0]} on {p.link.port.spec} runs the {drive_mode} clock but this "
+                        f"run is {p.mode}: start the drive with --mode {p.mode} (or run with "
+                        f"--mode {drive_mode})")
+
+
+def enable(p: TdcProfile, lockstep_timeout: float) -> None:
+    """Enable the drive (resetting a reported fault first); the enable's reply is the first sample."""
+    tracker = p.tracker
+    control = Control.ENABLE
+    if tracker.drive_state == DriveState.FAULT or tracker.drive_fault is not None:
+        code = fault_name(tracker.drive_fault.code) if tracker.drive_fault else "unknown"
+        p.notes.append(f"drive node {p.nodes[0]} was in FAULT ({code}); sent a fault reset")
+        control |= Control.FAULT_RESET
+        tracker.drive_fault = None
+    limit = lockstep_timeout if p.mode == "lockstep" else REALTIME_ENABLE_TIMEOUT
+    for _ in range(ENABLE_TRIES):
+        sent = p.command_all(0.0, int(control))
+        p.await_reply(sent + limit)
+        enc = tracker.encoder
+        if enc is not None:
+            if enc.status & STATE_MASK == DriveState.ENABLED:
+                tracker.drive_fault = None
+                return
+            control = Control.ENABLE | Control.FAULT_RESET
+    state = "no reply" if tracker.encoder is None else DriveState(tracker.encoder.status & STATE_MASK).name
+    raise BenchFault("enable_failed", f"drive node {p.nodes[0]} did not enable ({state})")
+
+
+def disable(p: TdcProfile) -> None:
+    """Torque off. Best effort: the drive's watchdog covers the case where this is not heard."""
+    tracker = p.tracker
+    try:
+        sent = p.command_all(0.0, int(Control.NONE))
+        p.link.receive_until(sent + DISABLE_WAIT[p.mode],
+                             lambda fid, data: tracker.take(fid, data) and tracker.moment is not None)
+    except Exception as exc:  # noqa: BLE001 - the run is ending; say it and go on
+        p.notes.append(f"disable command not confirmed: {exc}")
+
+
+def fault_name(code: int) -> str:
+    """The FaultCode's name, or the number for a code this side does not know."""
+    try:
+        return FaultCode(code).name
+    except ValueError:
+        return str(code)

@@ -1,0 +1,78 @@
+"""The ``tdc`` profile: the tick's exchange (TORQUE_CMD out, replies in) and the reaction to faults."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Any
+
+from tdc_hil.config.experiment import Experiment
+from tdc_hil.laws.base import as_list
+from tdc_hil.loop.link import Link
+from tdc_hil.loop.profile import Reply
+from tdc_hil.loop.tdc import bringup
+from tdc_hil.loop.tdc.replies import ReplyTracker
+from tdc_hil.wire.frames import ENABLE, STATE_MASK, Codec, DriveState, FaultCode
+
+
+class TdcProfile:
+    """The bench's own frame set against ``exp``'s drive nodes (one per joint) and F/T sensor."""
+
+    name = "tdc"
+
+    def __init__(self, exp: Experiment, link: Link, mode: str) -> None:
+        d = exp.drive
+        self.exp = exp
+        self.link = link
+        self.mode = mode
+        self.codec = Codec(d.encoder_counts_per_rev)
+        self.nodes = [d.node_id + i for i in range(exp.plant.joints)]
+        self.tracker = ReplyTracker(self.codec, self.nodes, d.ft_sensor.node_id)
+        self.notes: list[str] = []
+        self.seq = 0
+
+    @property
+    def reply(self) -> Reply:
+        return self.tracker.reply
+
+    def bring_up(self, stop_requested: Callable[[], bool]) -> None:
+        runtime = self.exp.runtime
+        bringup.handshake(self, runtime.handshake_timeout, stop_requested)
+        bringup.enable(self, runtime.lockstep_timeout)
+
+    def command(self, torques: Any) -> float:
+        """TORQUE_CMD with one seq to every axis (``torques``: a float for one joint, one per axis)."""
+        self.seq = seq = (self.seq + 1) & 0xFFFF
+        self.tracker.expect(seq)
+        encode, send = self.codec.torque_command, self.link.send
+        for node, tau in zip(self.nodes, as_list(torques)):
+            send(*encode(node, seq, tau, ENABLE))
+        return self.link.clock.now()
+
+    def command_all(self, torque: float, control: int) -> float:
+        """The same torque and control word to every axis (bring-up and disable)."""
+        self.seq = seq = (self.seq + 1) & 0xFFFF
+        self.tracker.expect(seq)
+        for node in self.nodes:
+            self.link.send(*self.codec.torque_command(node, seq, torque, control))
+        return self.link.clock.now()
+
+    def await_reply(self, until: float) -> float | None:
+        return self.link.receive_until(until, self.tracker.take)
+
+    def fault(self) -> str | None:
+        t = self.tracker
+        f = t.drive_fault
+        if f is not None:
+            detail = (f" (position {f.detail / 1000:.3f} rad)" if f.code == FaultCode.POSITION_LIMIT
+                      else f" (velocity {f.detail / 100:.2f} rad/s)" if f.code == FaultCode.OVERSPEED else "")
+            return f"drive node {self.nodes[0]} faulted: {bringup.fault_name(f.code)}{detail}"
+        enc = t.encoder
+        if enc is not None and enc.status & STATE_MASK != DriveState.ENABLED:
+            return f"drive node {self.nodes[0]} left ENABLED (state {DriveState(enc.status & STATE_MASK).name})"
+        return None
+
+    def disable(self) -> None:
+        bringup.disable(self)
+
+    def frames(self) -> dict[str, int]:
+        return self.tracker.frames()

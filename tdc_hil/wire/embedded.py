@@ -1,0 +1,89 @@
+"""The embedded bench's in-process link: every frame one port sends reaches every other port of its
+channel, as ``(id, data, timestamp)`` tuples through ``queue.SimpleQueue``.
+
+Not python-can, on purpose: the embedded lockstep bench is the hot path (four frames a tick, at
+about 20 000 ticks per second), and python-can's virtual bus built a ``Message`` per frame and per
+receiver and went through ``BusABC``'s layers both ways: the port and the bus below it were 25 % of a
+lockstep tick by cProfile of a 10 s run, 14 % with this link. ``SimpleQueue`` is thread-safe (the
+realtime embedded bench runs its drive in a thread). Same semantics as python-can's virtual bus
+otherwise: the sender does not hear itself, every frame goes to the listeners.
+"""
+
+from __future__ import annotations
+
+import itertools
+import os
+import queue
+import threading
+import time
+
+from tdc_hil.errors import BusFailure
+from tdc_hil.wire.ports import BusSpec, Frame, FrameListener
+
+_links: dict[str, list[queue.SimpleQueue[Frame]]] = {}
+_links_lock = threading.Lock()
+_counter = itertools.count()
+
+
+def embedded_channel() -> str:
+    """A channel name no other bench in this process uses."""
+    return f"tdc-hil-embedded-{os.getpid()}-{next(_counter)}"
+
+
+def open_embedded(channel: str) -> EmbeddedPort:
+    """One end of the in-process bus ``channel``."""
+    with _links_lock:
+        link = _links.setdefault(channel, [])
+    return EmbeddedPort(link, channel)
+
+
+class EmbeddedPort:
+    """A :class:`~tdc_hil.wire.ports.Port` on an in-process bus."""
+
+    def __init__(self, link: list[queue.SimpleQueue[Frame]], channel: str) -> None:
+        self.spec = BusSpec("virtual", channel, "")
+        self.listeners: list[FrameListener] = []
+        self.closed = False
+        self._inbox: queue.SimpleQueue[Frame] = queue.SimpleQueue()
+        self._link = link
+        with _links_lock:
+            link.append(self._inbox)
+
+    def send(self, arbitration_id: int, data: bytes) -> float:
+        if self.closed:
+            raise BusFailure(f"bus {self.spec}: send on a closed port")
+        ts = time.time()
+        frame = (arbitration_id, bytes(data), ts)
+        inbox = self._inbox
+        for q in self._link:
+            if q is not inbox:
+                q.put(frame)
+        for listener in self.listeners:
+            listener(ts, arbitration_id, frame[1], True)
+        return ts
+
+    def recv(self, timeout: float | None) -> Frame | None:
+        try:
+            if timeout == 0.0:
+                frame = self._inbox.get_nowait()
+            else:
+                frame = self._inbox.get(True, timeout)
+        except queue.Empty:
+            return None
+        for listener in self.listeners:
+            listener(frame[2], frame[0], frame[1], False)
+        return frame
+
+    def fileno(self) -> int:
+        return -1
+
+    def close(self) -> None:
+        if not self.closed:
+            self.closed = True
+            with _links_lock:
+                if self._inbox in self._link:
+                    self._link.remove(self._inbox)
+                if not self._link:
+                    for name, link in list(_links.items()):
+                        if link is self._link:
+                            del _links[name]
