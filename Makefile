@@ -1,6 +1,6 @@
 # tdc-hil: everything a fresh machine with python3 and make needs.
 #   make run              create .venv, install, run the section 4 comparison (PID, AFC, TDCIVF)
-#   make test             create .venv with the test extra, run the whole suite
+#   make test             create .venv with the test extra; lint, type check, then the whole suite
 #   make test-socketcan   run the SocketCAN-marked tests on a real vcan0 (native, or in a qemu VM)
 PYTHON ?= python3
 VENV   ?= .venv
@@ -20,7 +20,7 @@ run: $(STAMP)
 
 # The suite runs inside a private network namespace (loopback + a multicast route), so the
 # two-process tests over udp_multicast never put multicast on the host's network.
-test: $(STAMP)
+test: $(STAMP) lint
 	$(VENV)/bin/tdc-hil netns -- $(PY) -m pytest -q
 
 test-socketcan: $(STAMP)
@@ -30,7 +30,8 @@ bench: $(STAMP)
 	$(VENV)/bin/tdc-hil netns -- $(PY) -m benchmarks
 
 lint: $(STAMP)
-	$(VENV)/bin/ruff check tdc_hil firmware_sim tests benchmarks
+	$(VENV)/bin/ruff check tdc_hil firmware_sim tests benchmarks scripts
+	$(VENV)/bin/mypy
 
 dbc: $(STAMP)
 	$(VENV)/bin/tdc-hil dbc -o configs/tdc_hil.dbc

@@ -345,10 +345,11 @@ class DriveNode:
         if (self.state is DriveState.ENABLED and self.last_command_time is not None
                 and now - self.last_command_time > self.watchdog_timeout):
             if self.mode == "realtime":
-                # the last torque was applied until now; then the watchdog takes it off
+                # the last torque was applied until the watchdog expired (however late this poll runs:
+                # a cooperatively serviced drive polls when it is next called); from then on, torque off
                 held = self.applied_torque if self.axes == 1 else np.asarray(self.applied_torque)
-                self.plant.advance(held, now - self.last_command_time)
-                self.last_command_time = now
+                self.plant.advance(held, self.watchdog_timeout)
+                self.last_command_time += self.watchdog_timeout
             self.fault(FaultCode.WATCHDOG)
         if now >= self.next_heartbeat:
             self.heartbeat()

@@ -29,8 +29,12 @@ class DriveLoop:
         self.running = True
 
     def service(self, timeout: float) -> None:
-        """Handle what arrives within ``timeout`` seconds (at least one frame or one timer run)."""
+        """Handle what arrives within ``timeout`` seconds (at least one frame or one timer run).
+
+        Timers that fell due before the frames are run first (a watchdog that expired before a late
+        command arrived has tripped by then), and again after them."""
         node = self.node
+        node.poll()
         wait = 0.0 if timeout == 0.0 else min(timeout, max(0.0, node.next_event() - node.clock()))
         frame = self.port.recv(wait)
         while frame is not None:

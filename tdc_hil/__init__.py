@@ -1,3 +1,5 @@
 """tdc-hil: a hardware-in-the-loop style CAN-bus servo bench for friction-compensation control."""
 
-__version__ = "0.1.0"
+from tdc_hil.version import __version__
+
+__all__ = ["__version__"]

@@ -14,7 +14,7 @@ import sys
 from collections.abc import Callable, Sequence
 from typing import TYPE_CHECKING, Any
 
-from tdc_hil import __version__
+from tdc_hil.version import __version__
 from tdc_hil.config.experiment import CONTROLLER_NAMES
 from tdc_hil.errors import BenchFault, Interrupted, TdcHilError, UserError
 

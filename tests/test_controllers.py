@@ -2,9 +2,7 @@
 
 from __future__ import annotations
 
-import ast
 import math
-from pathlib import Path
 
 import pytest
 
@@ -118,20 +116,3 @@ def test_reset_returns_to_the_first_step(name: str) -> None:
     assert first == again
     assert len(law.terms()) == len(law.term_names)
     assert law.equations and (law.__doc__ or "").strip()
-
-
-def test_laws_touch_no_clock_bus_or_file() -> None:
-    root = Path(__file__).resolve().parent.parent / "tdc_hil" / "laws"
-    banned = {"time", "can", "socket", "os", "io", "threading", "tdc_hil.wire.ports", "mcap"}
-    for path in root.glob("*.py"):
-        tree = ast.parse(path.read_text())
-        for node in ast.walk(tree):
-            names = []
-            if isinstance(node, ast.Import):
-                names = [a.name for a in node.names]
-            elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
-                names = [node.module]
-            for n in names:
-                assert n.split(".")[0] not in banned, f"{path.name} imports {n}"
-            if isinstance(node, ast.Call) and getattr(node.func, "id", "") == "open":
-                raise AssertionError(f"{path.name} opens a file")

@@ -1,5 +1,11 @@
 """The control laws of the chapter, as pure objects: PID, AFC, IFBIC and TDCIVF in joint space
-(any number of joints; the single joint is n = 1), and Cartesian IFBIC/TDCIVF for the planar arm."""
+(any number of joints; the single joint is n = 1), and Cartesian IFBIC/TDCIVF for the planar arm;
+with them the trajectories they track and the planar arm's kinematics.
+
+A law is ``step(measurement) -> torque`` and ``reset()``: no clock, no bus, no file, no process.
+Import rule: ``laws`` imports nothing of tdc_hil but ``config`` and ``errors`` (and no clock, socket,
+file or process module of the standard library); every other package may import it.
+"""
 
 from __future__ import annotations
 

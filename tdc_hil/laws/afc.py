@@ -12,6 +12,41 @@ from tdc_hil.laws.pid import Pid
 from tdc_hil.laws.trajectories import Trajectory
 
 
+def regressor(qd: float, degree: int) -> list[float]:
+    """v = [1, qd, qd^2, ..., qd^h] of eq. (35), by repeated products."""
+    phi = [1.0]
+    for _ in range(degree):
+        phi.append(phi[-1] * qd)
+    return phi
+
+
+def adapt(p: list[float], dp: list[float], phi: list[float], eta_e: float, alpha: float,
+          limit: float | None) -> float:
+    """One period of eq. (37) on the active coefficient set ``p`` (and its last steps ``dp``), in place:
+    ``dp(k) = eta u^r(k) v(k) + alpha dp(k-1)``, ``p(k) = p(k-1) + dp(k)``; returns ``p . v``, the
+    friction estimate of eq. (35). ``eta_e`` is ``eta * u^r(k)``.
+
+    With ``limit`` (conditional adaptation) the step is taken only if it keeps |p . v| <= limit;
+    otherwise p stays, its momentum is dropped and the estimate is clipped to the limit. This is the
+    only place eq. (37) is written: one joint and each of n joints both call it."""
+    steps = [eta_e * v + alpha * d for v, d in zip(phi, dp)]
+    new = [c + s for c, s in zip(p, steps)]
+    estimate = _dot(new, phi)
+    if limit is None or -limit <= estimate <= limit:
+        p[:], dp[:] = new, steps
+        return estimate
+    dp[:] = [0.0] * len(dp)
+    return max(-limit, min(limit, _dot(p, phi)))
+
+
+def _dot(p: list[float], phi: list[float]) -> float:
+    """p . v, summed from the constant term up (phi[0] is 1)."""
+    estimate = p[0] + 0.0
+    for c, v in zip(p[1:], phi[1:]):
+        estimate = estimate + c * v
+    return estimate
+
+
 class Afc(Pid):
     """PID + AFC (Visioli et al.), eqs. (35)-(37) and the algorithm of section 4.1, for each joint i.
 
@@ -25,9 +60,8 @@ class Afc(Pid):
 
     ``coefficients[1]`` and ``coefficients[-1]`` hold the + and - vectors (and ``_momentum`` their
     last steps): lists of h+1 floats for one joint, arrays (n, h+1) for n joints, where each joint
-    picks its own set by the sign of its own velocity (numpy masks, no loop over joints). The single
-    joint keeps a float path (the same equations on Python floats: fast, and the numbers of the
-    n-joint path to the bit). Terms: ``pid_torque``, ``friction_estimate``, ``p_plus_0..h``,
+    picks its own set by the sign of its own velocity. Eq. (37) is written once (:func:`adapt`, on
+    floats) and runs per joint, so n joints are n single joints to the bit. Terms: ``pid_torque``, ``friction_estimate``, ``p_plus_0..h``,
     ``p_minus_0..h`` for one joint; for n joints ``pid_torque_1..n``, ``friction_estimate_1..n``,
     ``p_plus_<i>_<joint>`` and ``p_minus_<i>_<joint>`` (coefficient-major).
 
@@ -52,7 +86,6 @@ class Afc(Pid):
             self.term_names = tuple(f"{name}_{j + 1}" for name in ("pid_torque", "friction_estimate")
                                     for j in range(joints)) + tuple(
                 f"{name}_{j + 1}" for name in coefficient_names for j in range(joints))
-            self._phi = np.ones((joints, cfg.degree + 1))
 
     def _reset_terms(self) -> None:
         super()._reset_terms()
@@ -75,91 +108,40 @@ class Afc(Pid):
         u_r = self.pid_torque()
         self.pid_output = u_r
         qd = self.desired[1] if self.use_desired else self.velocity
-        if qd > 0.0:
-            side = 1
-        elif qd < 0.0:
-            side = -1
-        else:
+        side = 1 if qd > 0.0 else -1 if qd < 0.0 else 0
+        if side == 0:
             self.friction_estimate = 0.0
             return u_r
-        phi = [1.0]
-        for _ in range(self.degree):
-            phi.append(phi[-1] * qd)
-        p, dp = self.coefficients[side], self._momentum[side]
-        eta_e = self.eta * u_r
-        limit = self.estimate_limit
-        if limit is not None:
-            return self._bounded_step(p, dp, phi, eta_e, limit) + u_r
-        estimate = 0.0
-        for i, v in enumerate(phi):
-            dp[i] = eta_e * v + self.alpha * dp[i]
-            p[i] = p[i] + dp[i]
-            estimate += p[i] * v
+        estimate = adapt(self.coefficients[side], self._momentum[side], regressor(qd, self.degree), self.eta * u_r,
+                         self.alpha, self.estimate_limit)
         self.friction_estimate = estimate
         return estimate + u_r
 
-    def _bounded_step(self, p: list[float], dp: list[float], phi: list[float], eta_e: float, limit: float) -> float:
-        """Eq. (37) with conditional adaptation: the step is taken only if it keeps |p . v| <= limit.
-        (Computed as the vector path computes it, so that both give the same numbers to the bit.)"""
-        steps = [eta_e * v + self.alpha * d for v, d in zip(phi, dp)]
-        new = [c + s for c, s in zip(p, steps)]
-        estimate = new[0] + 0.0
-        for c, v in zip(new[1:], phi[1:]):
-            estimate = estimate + c * v
-        if -limit <= estimate <= limit:
-            p[:], dp[:] = new, steps
-        else:
-            dp[:] = [0.0] * len(dp)
-            estimate = p[0] + 0.0
-            for c, v in zip(p[1:], phi[1:]):
-                estimate = estimate + c * v
-            estimate = max(-limit, min(limit, estimate))
-        self.friction_estimate = estimate
-        return estimate
-
     def _torque_joints(self) -> Any:
-        """The same steps for n joints at once: each joint's set chosen by the sign of its velocity with
-        masks (no loop over joints); the only loop is over the polynomial's h+1 terms."""
+        """The same steps for each joint, its set chosen by the sign of its own velocity (the joints do
+        not interact through eq. (37); a loop over at most a few joints costs less than numpy's calls)."""
         u_r = self.pid_torque()
         self.pid_output = u_r
         qd = self.desired[1] if self.use_desired else self.velocity
-        if not isinstance(qd, np.ndarray):
-            qd = np.full(self.joints, float(qd))
-        plus = qd > 0.0
-        minus = qd < 0.0
-        moving = plus | minus
-        on_plus, on_minus = plus[:, None], minus[:, None]
-        phi = self._phi
-        phi[:, 1:] = qd[:, None]
-        if self.degree > 1:
-            np.multiply.accumulate(phi, axis=1, out=phi)   # [1, qd, qd^2, ...] by repeated products
-        coef, mom = self._coef, self._mom
-        dp = (self.eta * u_r)[:, None] * phi + self.alpha * np.where(on_plus, mom[0], mom[1])
-        p = np.where(on_plus, coef[0], coef[1]) + dp
-        limit = self.estimate_limit
-        if limit is not None:                              # conditional adaptation, per joint
-            over = (np.abs(self._estimate(p, phi)) > limit)[:, None]
-            p = np.where(over, np.where(on_plus, coef[0], coef[1]), p)
-            dp = np.where(over, 0.0, dp)
-        # a joint at exactly zero velocity neither adapts nor compensates
-        np.copyto(coef[0], p, where=on_plus)
-        np.copyto(coef[1], p, where=on_minus)
-        np.copyto(mom[0], dp, where=on_plus)
-        np.copyto(mom[1], dp, where=on_minus)
-        estimate = self._estimate(p, phi)
-        if limit is not None:
-            estimate = np.clip(estimate, -limit, limit)
-        self.friction_estimate = np.where(moving, estimate, 0.0)
-        return np.where(moving, estimate + u_r, u_r)
+        velocities = np.broadcast_to(np.asarray(qd, dtype=float), (self.joints,)).tolist()
+        drive = (self.eta * u_r).tolist()
+        estimate = [0.0] * self.joints
+        moving = np.zeros(self.joints, dtype=bool)
+        for j, v in enumerate(velocities):
+            if v == 0.0:       # neither branch of eq. (35): no compensation, no adaptation
+                continue
+            s = 0 if v > 0.0 else 1
+            p, dp = self._coef[s][j], self._mom[s][j]
+            coefficients, steps = p.tolist(), dp.tolist()
+            estimate[j] = adapt(coefficients, steps, regressor(v, self.degree), drive[j], self.alpha,
+                                self.estimate_limit)
+            p[:], dp[:] = coefficients, steps
+            moving[j] = True
+        est = np.array(estimate)
+        self.friction_estimate = est
+        return np.where(moving, est + u_r, u_r)
 
     def terms(self) -> tuple[Any, ...]:
         if self.joints == 1:
             return (self.pid_output, self.friction_estimate, *self.coefficients[1], *self.coefficients[-1])
         return self._flat([self.pid_output, self.friction_estimate, self._coef[0].T.ravel(), self._coef[1].T.ravel()])
-
-    def _estimate(self, p: np.ndarray, phi: np.ndarray) -> np.ndarray:
-        """p . v per joint, summed in the float loop's order (the same numbers to the bit)."""
-        estimate = p[:, 0] + 0.0
-        for i in range(1, self.degree + 1):
-            estimate = estimate + p[:, i] * phi[:, i]
-        return estimate

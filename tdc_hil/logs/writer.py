@@ -186,7 +186,7 @@ def write_from_stream(path: str, stream: IO[bytes]) -> int:
     """Read pipe records from ``stream`` until EOF and write them as MCAP to ``path``."""
     from mcap.writer import CompressionType, Writer
 
-    from tdc_hil import __version__
+    from tdc_hil.version import __version__
 
     out = _Unbuffered(path)
     writer = Writer(out, chunk_size=CHUNK_SIZE, compression=CompressionType.ZSTD)  # type: ignore[arg-type]

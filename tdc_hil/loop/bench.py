@@ -74,19 +74,23 @@ class DriveHandle:
 
 
 @contextlib.contextmanager
-def embedded_drive(exp: Experiment, mode: Mode) -> Iterator[tuple[EmbeddedPort, Callable[[], None] | None, DriveHandle]]:
-    """The drive in this process; yields (controller port, pump or None, handle)."""
+def embedded_drive(exp: Experiment, mode: Mode, clock: Clock,
+                   threaded: bool) -> Iterator[tuple[EmbeddedPort, Callable[[], None] | None, DriveHandle]]:
+    """The drive in this process on ``clock``; yields (controller port, pump or None, handle).
+
+    ``threaded``: the drive runs in its own thread (realtime on the real clock); otherwise it is
+    serviced cooperatively by the pump (lockstep, or any run on a simulated clock)."""
     from firmware_sim.drive import DriveNode
     from firmware_sim.main import DRIVE_PRIORITY, DriveLoop
 
     channel = embedded_channel()
     ctl = open_embedded(channel)
     drv = open_embedded(channel)
-    node = DriveNode(drive_file_for(exp), drv.send, time.perf_counter, mode)
+    node = DriveNode(drive_file_for(exp), drv.send, clock.now, mode)
     loop = DriveLoop(drv, node)
     pump: Callable[[], None] | None = None
     thread = None
-    if mode == "lockstep":
+    if not threaded:
         def pump() -> None:
             loop.service(0.0)
         node.heartbeat()
@@ -170,14 +174,19 @@ SinkFactory = Callable[[tuple[str, ...], "int | None"], "TickSink | None"]
 def run_one(exp: Experiment, controller: str, spec: BusSpec, mode: Mode, drive: DriveMode = "spawn",
             sink_factory: SinkFactory | None = None, stop_requested: Callable[[], bool] = lambda: False,
             notes: list[str] | None = None, clock: Clock | None = None) -> tuple[RunResult, ControllerNode]:
-    """Run ``controller`` once; returns its result (with ``fault`` set if the bench failed safe)."""
+    """Run ``controller`` once; returns its result (with ``fault`` set if the bench failed safe).
+
+    ``clock``: the loop's clock (default: the real one); an embedded drive runs on it too, serviced
+    cooperatively, so a run on a :class:`~tdc_hil.loop.clock.FakeClock` is deterministic in either
+    mode."""
     law = make_law(controller, exp)
     notes = notes if notes is not None else []
+    threaded = mode == "realtime" and clock is None
     clock = clock or PerfClock(exp.runtime.spin)
     if spec.embedded:
         if drive == "external":
             raise UserError("--drive external needs a --bus (the embedded bench has its own drive)")
-        with embedded_drive(exp, mode) as (embedded, pump, handle):
+        with embedded_drive(exp, mode, clock, threaded) as (embedded, pump, handle):
             return _run(exp, law, Link(embedded, clock, pump), mode, handle, "embedded", sink_factory,
                         stop_requested, notes)
     port = open_bus(spec)

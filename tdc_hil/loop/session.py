@@ -11,7 +11,7 @@ from collections.abc import Callable
 from datetime import datetime, timezone
 from pathlib import Path
 
-from tdc_hil import __version__
+from tdc_hil.version import __version__
 from tdc_hil.config.experiment import Experiment
 from tdc_hil.errors import BenchFault, UserError
 from tdc_hil.logs.writer import McapSink

@@ -9,20 +9,33 @@ frame that crossed the bus.
 from __future__ import annotations
 
 from collections.abc import Callable
-from typing import TYPE_CHECKING
+from typing import Protocol
 
 from tdc_hil.errors import BenchFault, BenchTimeout, UserError
+from tdc_hil.loop.link import Link
+from tdc_hil.loop.tdc.replies import ReplyTracker
 from tdc_hil.wire.frames import STATE_MASK, Control, DriveState, FaultCode
 
-if TYPE_CHECKING:
-    from tdc_hil.loop.tdc.profile import TdcProfile
+
+class Exchange(Protocol):
+    """What bring-up and disable use of the profile (:class:`~tdc_hil.loop.tdc.profile.TdcProfile`)."""
+
+    link: Link
+    tracker: ReplyTracker
+    nodes: list[int]
+    mode: str
+    notes: list[str]
+
+    def command_all(self, torque: float, control: int) -> float: ...
+
+    def await_reply(self, until: float) -> float | None: ...
 
 ENABLE_TRIES = 3
 REALTIME_ENABLE_TIMEOUT = 0.5  # s for the enable command's reply
 DISABLE_WAIT = {"realtime": 0.2, "lockstep": 1.0}  # s for the torque-off reply and the last frames
 
 
-def handshake(p: TdcProfile, timeout: float, stop_requested: Callable[[], bool]) -> None:
+def handshake(p: Exchange, timeout: float, stop_requested: Callable[[], bool]) -> None:
     """Until the drive's heartbeat is heard; then its clock must be ours."""
     clock, tracker = p.link.clock, p.tracker
     deadline = clock.now() + timeout
@@ -45,7 +58,7 @@ def handshake(p: TdcProfile, timeout: float, stop_requested: Callable[[], bool])
                         f"--mode {drive_mode})")
 
 
-def enable(p: TdcProfile, lockstep_timeout: float) -> None:
+def enable(p: Exchange, lockstep_timeout: float) -> None:
     """Enable the drive (resetting a reported fault first); the enable's reply is the first sample."""
     tracker = p.tracker
     control = Control.ENABLE
@@ -68,7 +81,7 @@ def enable(p: TdcProfile, lockstep_timeout: float) -> None:
     raise BenchFault("enable_failed", f"drive node {p.nodes[0]} did not enable ({state})")
 
 
-def disable(p: TdcProfile) -> None:
+def disable(p: Exchange) -> None:
     """Torque off. Best effort: the drive's watchdog covers the case where this is not heard."""
     tracker = p.tracker
     try:
