@@ -14,9 +14,9 @@ import sys
 from collections.abc import Callable, Sequence
 from typing import TYPE_CHECKING, Any
 
-from tdc_hil.version import __version__
 from tdc_hil.config.experiment import CONTROLLER_NAMES
 from tdc_hil.errors import BenchFault, Interrupted, TdcHilError, UserError
+from tdc_hil.version import __version__
 
 if TYPE_CHECKING:
     from tdc_hil.loop.controller import Mode

@@ -11,13 +11,13 @@ from collections.abc import Callable
 from datetime import datetime, timezone
 from pathlib import Path
 
-from tdc_hil.version import __version__
 from tdc_hil.config.experiment import Experiment
 from tdc_hil.errors import BenchFault, UserError
 from tdc_hil.logs.writer import McapSink
 from tdc_hil.loop.bench import DriveMode, run_one
 from tdc_hil.loop.controller import Mode
 from tdc_hil.loop.result import RunResult
+from tdc_hil.version import __version__
 from tdc_hil.wire.ports import BusSpec
 
 DEFAULT_LOG_DIR = "logs"
