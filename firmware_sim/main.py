@@ -31,10 +31,14 @@ class DriveLoop:
     def service(self, timeout: float) -> None:
         """Handle what arrives within ``timeout`` seconds (at least one frame or one timer run).
 
-        Timers that fell due before the frames are run first (a watchdog that expired before a late
-        command arrived has tripped by then), and again after them."""
+        Realtime: timers that fell due before the frames are run first (a watchdog that expired before
+        a late command arrived has tripped by then: a cooperatively serviced drive polls only when it
+        is next called), and again after them. Lockstep: a command that arrives is handled first, so
+        a slow lockstep controller is never a fault while it is there (time is simulated; the watchdog
+        is for a controller that went away), and a deterministic run cannot depend on wall time."""
         node = self.node
-        node.poll()
+        if node.mode == "realtime":
+            node.poll()
         wait = 0.0 if timeout == 0.0 else min(timeout, max(0.0, node.next_event() - node.clock()))
         frame = self.port.recv(wait)
         while frame is not None:
