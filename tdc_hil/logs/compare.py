@@ -15,10 +15,11 @@ from typing import Any
 import numpy as np
 
 from tdc_hil.errors import LogFileError, UserError
+from tdc_hil.logs import ticks
 from tdc_hil.logs.metrics import error_metrics, error_unit, percentiles_us
 from tdc_hil.logs.reader import RunLog, read_log
 
-REQUIRED_COLUMNS = ("t", "error", "lateness", "rtt")
+REQUIRED_COLUMNS = (ticks.TIME, ticks.ERROR, ticks.LATENESS, ticks.RTT)
 
 
 def _column(log: RunLog, name: str) -> np.ndarray:
@@ -41,13 +42,11 @@ def read_runs(paths: Sequence[str], frames: bool = False) -> list[RunLog]:
 
 
 def torques(log: RunLog) -> np.ndarray:
-    """Every commanded torque of a run (one joint: the ``torque`` column; n joints: ``torque_1..n``)."""
-    if log.has("torque"):
-        return log.column("torque")
-    cols = [name for name in log.fields if name.startswith("torque_")]
-    if not cols:
-        raise LogFileError(f"{log.path}: the tick table has no torque column")
-    return np.concatenate([log.column(c) for c in cols])
+    """Every commanded torque of a run, all joints' in one array."""
+    try:
+        return log.torques().ravel(order="F")
+    except KeyError:
+        raise LogFileError(f"{log.path}: the tick table has no torque column") from None
 
 
 def _finite_or_none(x: float) -> float | None:
@@ -56,9 +55,9 @@ def _finite_or_none(x: float) -> float | None:
 
 def run_figures(log: RunLog) -> dict[str, Any]:
     """The comparison figures of one run, from its tick table."""
-    error = _column(log, "error")
+    error = _column(log, ticks.ERROR)
     torque = torques(log)
-    rtt = _column(log, "rtt")
+    rtt = _column(log, ticks.RTT)
     mode = log.run.get("mode", "?")
     tq = torque[np.isfinite(torque)]
     rms_torque = _finite_or_none(float(np.sqrt(np.mean(tq * tq)))) if tq.size else None
@@ -70,7 +69,7 @@ def run_figures(log: RunLog) -> dict[str, Any]:
     # lateness is only measured against a deadline in realtime mode (the loop writes 0.0 otherwise);
     # like the run's own summary, report no figure rather than a row of zeros
     if mode == "realtime":
-        lateness = percentiles_us(_column(log, "lateness"))
+        lateness = percentiles_us(_column(log, ticks.LATENESS))
     else:
         lateness = {"p50": None, "p99": None, "max": None}
     return {

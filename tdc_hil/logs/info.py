@@ -6,6 +6,7 @@ from typing import Any
 
 import numpy as np
 
+from tdc_hil.logs import ticks as tick
 from tdc_hil.logs.metrics import error_metrics, error_unit, percentiles_us
 from tdc_hil.logs.reader import read_log
 from tdc_hil.logs.writer import FRAMES_TOPIC, TICK_TOPIC
@@ -15,11 +16,11 @@ def log_info(path: str) -> dict[str, Any]:
     log = read_log(path, frames=True)
     run = log.run
     ticks = log.ticks.shape[0]
-    t = log.column("t") if ticks else np.zeros(0)
+    t = log.column(tick.TIME) if ticks else np.zeros(0)
     rate = float(run.get("rate_hz", "0") or 0)
     period = 1.0 / rate if rate > 0 else 0.0
-    rtt = log.column("rtt") if ticks else np.zeros(0)
-    lateness = log.column("lateness") if ticks else np.zeros(0)
+    rtt = log.column(tick.RTT) if ticks else np.zeros(0)
+    lateness = log.column(tick.LATENESS) if ticks else np.zeros(0)
     realtime = run.get("mode") == "realtime"
     summary = log.summary
     out: dict[str, Any] = {
@@ -45,7 +46,7 @@ def log_info(path: str) -> dict[str, Any]:
             "rtt_us": percentiles_us(rtt),
             "lost_replies": int(np.isnan(rtt).sum()),
         },
-        **error_metrics(log.column("error") if ticks else [], error_unit(log.controller)),
+        **error_metrics(log.column(tick.ERROR) if ticks else [], error_unit(log.controller)),
         "metadata": sorted(log.metadata),
         "versions": {k[len("version_"):]: v for k, v in run.items() if k.startswith("version_")},
     }

@@ -18,6 +18,7 @@ from typing import Any
 import numpy as np
 
 from tdc_hil.errors import LogFileError
+from tdc_hil.logs.ticks import TickLayout
 from tdc_hil.logs.writer import FRAMES_TOPIC, TICK_TOPIC, decode_frame_cdr
 
 
@@ -73,6 +74,27 @@ class RunLog:
 
     def has(self, name: str) -> bool:
         return name in self.fields
+
+    @property
+    def layout(self) -> TickLayout:
+        """The tick row the log was written with (the number of joints read off its fields)."""
+        try:
+            return TickLayout.from_fields(self.fields)
+        except ValueError as exc:
+            raise LogFileError(f"{self.path}: {exc}") from None
+
+    def positions(self) -> np.ndarray:
+        """Measured joint positions (rad): (ticks,) for one joint, (ticks, n) for n."""
+        return self._joint_columns(self.layout.positions)
+
+    def torques(self) -> np.ndarray:
+        """Commanded torques (Nm): (ticks,) for one joint, (ticks, n) for n."""
+        return self._joint_columns(self.layout.torques)
+
+    def _joint_columns(self, names: tuple[str, ...]) -> np.ndarray:
+        if len(names) == 1:
+            return self.column(names[0])
+        return np.column_stack([self.column(n) for n in names])
 
 
 def read_log(path: str | Path, frames: bool = True) -> RunLog:

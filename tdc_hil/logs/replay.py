@@ -23,6 +23,7 @@ from tdc_hil.config.files import experiment_from_dict
 from tdc_hil.config.paths import apply_overrides, parse_override
 from tdc_hil.errors import UserError
 from tdc_hil.laws import Measurement, make_law
+from tdc_hil.logs import ticks
 from tdc_hil.logs.metrics import error_metrics, percentiles_us
 from tdc_hil.logs.reader import RunLog, read_log
 from tdc_hil.wire.ports import parse_bus_spec
@@ -38,21 +39,15 @@ def replay_offline(path: str, controller: str | None = None, overrides: list[str
     exp = experiment_from_dict(apply_overrides(raw, parsed, (name,)), f"{path} (recorded config"
                                f"{' with --set' if parsed else ''})")
     law = make_law(name, exp)
-    t = log.column("t")
-    stale = log.column("stale")
-    n_joints = exp.plant.joints
-    if n_joints == 1:
-        theta = log.column("theta")
-        tau_s = log.column("interaction_torque")
-        recorded = log.column("torque")
-        out = np.empty(len(t))
+    t, stale = log.column(ticks.TIME), log.column(ticks.STALE)
+    theta, recorded = log.positions(), log.torques()
+    out = np.empty_like(recorded)
+    if log.layout.joints == 1:  # what the loop's MeasurementSource gave the law: floats, tau_s about the joint
+        tau_s = log.column(ticks.INTERACTION)
         for k in range(len(t)):
             out[k] = law.step(Measurement(float(t[k]), float(theta[k]), float(tau_s[k]), bool(stale[k])))
-    else:
-        theta = np.column_stack([log.column(f"theta_{i + 1}") for i in range(n_joints)])
-        force = np.column_stack([log.column("force_x"), log.column("force_y")])
-        recorded = np.column_stack([log.column(f"torque_{i + 1}") for i in range(n_joints)])
-        out = np.empty_like(recorded)
+    else:                       # arrays, and the end-effector force in the base frame
+        force = np.column_stack([log.column(name) for name in ticks.FORCE])
         for k in range(len(t)):
             out[k] = law.step(Measurement(float(t[k]), theta[k].copy(), 0.0, bool(stale[k]), force[k].copy()))
     n = len(t)
@@ -73,7 +68,7 @@ def replay_offline(path: str, controller: str | None = None, overrides: list[str
         "truncated": log.truncated,
     }
     # what the law's reference would have been tracked with the same (recorded) positions
-    result["recorded_error"] = error_metrics(log.column("error"))
+    result["recorded_error"] = error_metrics(log.column(ticks.ERROR))
     return result
 
 
