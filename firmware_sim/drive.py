@@ -135,6 +135,7 @@ class DriveNode:
         self.applied_torque: Any = 0.0 if self.axes == 1 else [0.0] * self.axes
         self.flags = 0
         self.next_heartbeat = self.started
+        self.commands_per_heartbeat = max(1, round(d.heartbeat_interval * cfg.rate_hz))
         self.heartbeat_counter = 0
         self._pending: list[tuple[float, int, int, bytes]] = []  # (send_at, order, id, data)
         self._poll_at = self.started
@@ -285,6 +286,13 @@ class DriveNode:
                         break
         # 6. reply
         self._reply(cmd.seq, now, positions)
+        # 7. lockstep: heartbeats on the simulated clock (every heartbeat_interval of simulated time)
+        #    while commands come, so the frames of a lockstep run do not depend on how fast it ran
+        #    (its bus load is exact and repeatable); the wall-clock timer only speaks while idle
+        if self.mode == "lockstep":
+            if self.counters.commands % self.commands_per_heartbeat == 0:
+                self.heartbeat()
+            self.next_heartbeat = now + self.cfg.drive.heartbeat_interval
 
     def _status(self) -> int:
         brake = self.state is not DriveState.ENABLED and self.cfg.drive.brake_when_disabled
@@ -359,7 +367,9 @@ class DriveNode:
         """Life signs of the drive and its sensor; a faulted drive repeats its fault frame first."""
         if self.state is DriveState.FAULT:
             self._send_fault()
-        uptime = int((self.clock() - self.started) * 1000)
+        # the node's clock: wall time, or in lockstep the simulated time (one period per command)
+        elapsed = self.counters.commands * self.period if self.mode == "lockstep" else self.clock() - self.started
+        uptime = int(elapsed * 1000)
         lockstep = self.mode == "lockstep"
         for node in self.nodes:
             self.send(*self.codec.heartbeat(node, int(self.state), NodeKind.DRIVE, self.heartbeat_counter, uptime,

@@ -132,7 +132,8 @@ def cmd_replay(args: argparse.Namespace) -> int:
         raise UserError("replay: --controller and --set only apply with --offline")
     with StopFlag() as stop:
         result = replay_to_bus(args.log, args.bus, speed=args.speed, loop=args.loop, direction=args.direction,
-                               allow_hardware=args.allow_hardware, stop_requested=stop)
+                               allow_hardware=args.allow_hardware, stop_requested=stop,
+                               say=lambda text: print(f"tdc-hil: {text}", file=sys.stderr))
     if args.json:
         print(json.dumps(result, indent=2))
     else:
@@ -159,7 +160,7 @@ def cmd_compare(args: argparse.Namespace) -> int:
 def cmd_export(args: argparse.Namespace) -> int:
     from tdc_hil.logs.canfile import export_frames
 
-    n = export_frames(args.log, args.format, args.output, args.direction)
+    n = export_frames(args.log, args.format, args.output, args.direction, args.channel)
     print(f"wrote {n} frames to {args.output}", file=sys.stderr)
     return 0
 
@@ -255,8 +256,8 @@ def build_parser() -> ArgumentParser:
     p.add_argument("--bus", help="bus to put the recorded frames on")
     p.add_argument("--speed", type=float, default=1.0, help="time scale (2 = twice as fast)")
     p.add_argument("--loop", action="store_true", help="repeat until interrupted")
-    p.add_argument("--direction", choices=("tx", "rx", "both"), default="both",
-                   help="tx: the controller's commands; rx: what the controller received")
+    p.add_argument("--direction", choices=("tx", "rx", "both"), default="tx",
+                   help="tx (default): the controller's commands; rx: what the drive and sensor sent; both")
     p.add_argument("--allow-hardware", action="store_true", help="allow a non-virtual interface")
     p.add_argument("--offline", action="store_true", help="feed the recorded measurements through a law")
     p.add_argument("--controller", "-c", help="offline: another law than the recorded one")
@@ -275,6 +276,8 @@ def build_parser() -> ArgumentParser:
     x.add_argument("--format", "-f", required=True, choices=("asc", "blf", "log", "csv"))
     x.add_argument("-o", "--output", required=True)
     x.add_argument("--direction", choices=("tx", "rx", "both"), default="both")
+    x.add_argument("--channel", help="interface name of every frame (default: the bus the run used; can0 "
+                                     "for a bus with no SocketCAN name)")
     x.set_defaults(func=cmd_export)
 
     d = sub.add_parser("drive", help="run the simulated drive (same as python -m firmware_sim)", add_help=False)

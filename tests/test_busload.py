@@ -57,6 +57,6 @@ def test_exact_length_matches_canframelen(seed: int) -> None:
 def test_known_lengths_and_modes() -> None:
     assert frame_bits(0x000, bytes(8)) == canframelen_exact(0x000, bytes(8))
     assert frame_bits(0x7FF, b"\xff" * 8, mode="no_stuffing") == 111
-    assert frame_bits(0x123, bytes(8), mode="worstcase") == (269 + 8 * 48) // 5
+    assert frame_bits(0x123, bytes(8), mode="worstcase") == 135   # can-utils 2020.11: 55 + 10 n
     assert 111 <= frame_bits(0x201, bytes(8)) <= 135
     assert load_percent([(0x201, bytes(8))] * 1000, 1.0) == pytest.approx(frame_bits(0x201, bytes(8)) / 10)

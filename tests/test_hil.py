@@ -33,6 +33,10 @@ def test_lockstep_over_udp_multicast_equals_embedded() -> None:
     for key in ("max_abs_error_rad", "mean_abs_error_rad", "rms_error_rad"):
         assert abs(got[key] - ref[key]) <= 1e-9, key
     assert got["drive_pid"] != os.getpid() and got["timing"]["lost_replies"] == 0
+    # the same frames on both buses (lockstep heartbeats go by simulated time): the same measured load,
+    # up to one idle heartbeat pair (0.003 %) should the host stall the run for 100 ms
+    assert got["bus_load_basis"] == ref["bus_load_basis"] == "simulated"
+    assert abs(got["bus_load_pct"] - ref["bus_load_pct"]) < 0.01, (got["bus_load_pct"], ref["bus_load_pct"])
 
 
 def test_realtime_over_udp_multicast_is_a_separate_process_at_1khz(tmp_path) -> None:  # type: ignore[no-untyped-def]

@@ -29,6 +29,7 @@ csv      absolute, full float (``repr``)             no         every frame read
 
 from __future__ import annotations
 
+from datetime import datetime
 from pathlib import Path
 from typing import Any
 
@@ -40,15 +41,56 @@ from tdc_hil.logs.reader import read_log
 EXPORT_FORMATS = ("asc", "blf", "log", "csv")
 DIRECTIONS = ("tx", "rx", "both")
 CHANNEL = "can0"
-"""The channel every exported frame carries: candump's interface name for ``.log``; ASC and BLF
-number channels from 1 and python-can maps ``can0`` to their channel 1 (and back to 0 on reading)."""
+"""The channel of frames recorded on a bus with no SocketCAN name (embedded, udp_multicast, virtual).
+ASC and BLF number channels from 1: python-can maps ``can0``/``vcan0`` to their channel 1."""
 
-_WRITERS: dict[str, Any] = {
-    "asc": lambda path: can.ASCWriter(path, channel=1),
-    "blf": lambda path: can.BLFWriter(path, channel=1),
-    "log": lambda path: can.CanutilsLogWriter(path, channel=CHANNEL),
-    "csv": lambda path: can.CSVWriter(path),
-}
+
+class RecordedAscWriter(can.ASCWriter):
+    """python-can's ASC writer, with the header's ``date`` the recording's start instead of the time of
+    the export (``Begin Triggerblock`` is the first frame's time already): CANalyzer and the readers
+    take the date for when the measurement was made. The milliseconds are written with three digits
+    (python-can 4.6 writes 5 ms as ``.5``, which reads back as 500 ms).
+
+    It relies on the writer formatting its dates through ``_format_header_datetime``;
+    ``tests/test_bus_truth.py`` checks the header, so a python-can that changes this fails a test
+    instead of writing a wrong date."""
+
+    def __init__(self, path: str, channel: int, started: datetime | None) -> None:
+        self._recording_started = started
+        super().__init__(path, channel=channel)
+
+    def _format_header_datetime(self, dt: datetime) -> str:
+        started, self._recording_started = self._recording_started, None  # only the first call: the date
+        when = started if started is not None else dt
+        return f"{when:%a %b %d %H:%M:%S}.{when.microsecond // 1000:03d} {when:%Y}"
+
+
+def _writer(fmt: str, path: str, channel: str, started: datetime | None) -> Any:
+    if fmt == "asc":
+        return RecordedAscWriter(path, 1, started)
+    if fmt == "blf":
+        return can.BLFWriter(path, channel=1)
+    if fmt == "log":
+        return can.CanutilsLogWriter(path, channel=channel)
+    return can.CSVWriter(path)
+
+
+def recorded_channel(bus: str) -> str:
+    """The interface name a run's frames were on: the SocketCAN interface (``vcan0``,
+    ``socketcan:vcan0``), else :data:`CHANNEL`."""
+    if bus.startswith("socketcan:"):
+        return bus.partition(":")[2]
+    if bus and ":" not in bus and bus != "embedded":
+        return bus
+    return CHANNEL
+
+
+def recording_start(run: dict[str, str]) -> datetime | None:
+    """The run's start (the ``start_time`` of its metadata), in local time as python-can's writers use."""
+    try:
+        return datetime.fromisoformat(run["start_time"]).astimezone().replace(tzinfo=None)
+    except (KeyError, ValueError):
+        return None
 _READERS: dict[str, Any] = {
     "asc": can.ASCReader,
     "blf": can.BLFReader,
@@ -82,8 +124,11 @@ def frame_to_message(frame: dict[str, Any], channel: str = CHANNEL) -> can.Messa
     )
 
 
-def export_frames(log_path: str, fmt: str, out_path: str, direction: str = "both") -> int:
-    """Write the frames of ``log_path`` (``tx``, ``rx`` or ``both``) to ``out_path`` as ``fmt``.
+def export_frames(log_path: str, fmt: str, out_path: str, direction: str = "both",
+                  channel: str | None = None) -> int:
+    """Write the frames of ``log_path`` (``tx``, ``rx`` or ``both``) to ``out_path`` as ``fmt``, every
+    frame on ``channel`` (default: the interface the run used, so ``canplayer -I`` of a ``.log`` needs
+    no mapping).
 
     Returns the number of frames written. The file is written in ``fmt`` whatever its suffix, but
     :func:`read_frames` (python-can's ``LogReader``) goes by the suffix unless told the format.
@@ -93,16 +138,19 @@ def export_frames(log_path: str, fmt: str, out_path: str, direction: str = "both
         raise UserError(f"unknown direction {direction!r} (known: {', '.join(DIRECTIONS)})")
     out = output_file(out_path)
     log = read_log(log_path, frames=True)
+    name = channel if channel else recorded_channel(log.run.get("bus", ""))
+    if not name.strip() or any(c.isspace() for c in name):
+        raise UserError(f"--channel {channel!r}: a channel is an interface name such as vcan0")
     frames = [fr for fr in log.frames if direction == "both" or fr["direction"] == direction]
     frames.sort(key=lambda fr: fr["ts_ns"])  # stable: ties keep the log's order
     try:
-        writer = _WRITERS[f](str(out))
+        writer = _writer(f, str(out), name, recording_start(log.run))
     except OSError as exc:
         raise UserError(f"{out_path}: cannot write: {exc.strerror or exc}") from exc
     try:
         with writer:
             for fr in frames:
-                writer.on_message_received(frame_to_message(fr))
+                writer.on_message_received(frame_to_message(fr, name))
     except OSError as exc:
         raise UserError(f"{out_path}: write failed: {exc.strerror or exc}") from exc
     return len(frames)

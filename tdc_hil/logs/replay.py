@@ -1,9 +1,11 @@
 """Replay a recorded run: its frames back onto a bus, or its measurements through a control law.
 
-* onto a bus: the frames of one direction (or both) at their original spacing (divided by
-  ``speed``), against absolute deadlines; the report gives the replay lateness percentiles. A
-  non-virtual interface is refused unless ``allow_hardware``: putting recorded torque commands on a
-  real machine must be a deliberate act.
+* onto a bus: the frames of one direction (the controller's, ``tx``, by default; or both) at their
+  original spacing (divided by ``speed``), against absolute deadlines; the report gives the replay
+  lateness percentiles. A node that answers on the bus is never impersonated (replay listens
+  first), and a non-virtual interface is refused unless ``allow_hardware``: putting recorded torque
+  commands on a real machine must be a deliberate act. Virtual means what the kernel says (a
+  SocketCAN interface under ``/sys/devices/virtual/net``), not what the name suggests.
 * offline: each tick's recorded measurement (encoder position, F/T interaction torque, stale flag)
   goes through a law built from the log's own resolved config (optionally another law or other
   gains); with the recorded law and gains the torques come out bit for bit the same.
@@ -26,7 +28,8 @@ from tdc_hil.laws import Measurement, make_law
 from tdc_hil.logs import ticks
 from tdc_hil.logs.metrics import error_metrics, percentiles_us
 from tdc_hil.logs.reader import RunLog, read_log
-from tdc_hil.wire.ports import parse_bus_spec
+from tdc_hil.wire.frames import Function, classify
+from tdc_hil.wire.ports import Port, is_virtual, open_bus, parse_bus_spec
 
 
 def replay_offline(path: str, controller: str | None = None, overrides: list[str] | None = None) -> dict[str, Any]:
@@ -72,11 +75,49 @@ def replay_offline(path: str, controller: str | None = None, overrides: list[str
     return result
 
 
-def replay_to_bus(path: str, bus_text: str, *, speed: float = 1.0, loop: bool = False, direction: str = "both",
-                  allow_hardware: bool = False, stop_requested: Callable[[], bool] = lambda: False,
-                  max_loops: int | None = None) -> dict[str, Any]:
-    from tdc_hil.wire.ports import open_bus
+LISTEN_S = 0.3
+"""How long replay listens before it sends: three heartbeat intervals of a tdc-hil node."""
 
+
+def frame_names(ids: set[int]) -> list[str]:
+    """``TORQUE_CMD node 1`` ... for the ids of our frame map; ``id 0x123`` for the rest."""
+    out = []
+    for fid in sorted(ids):
+        entry = classify(fid)
+        out.append(f"{entry[0].name} node {entry[1]} (0x{fid:03X})" if entry else f"id 0x{fid:03X}")
+    return out
+
+
+def nodes_answering(port: Port, ids: set[int], seconds: float) -> dict[int, str]:
+    """Nodes already on the bus that the frames ``ids`` would impersonate: a frame with one of those
+    ids (another master commanding, or the node itself answering), or a heartbeat from a node whose
+    own frames they are (a command is the master's frame *to* a node, not the node's).
+    {node or id: what was heard}."""
+    nodes = {entry[1] for entry in map(classify, ids) if entry is not None and entry[0] is not Function.TORQUE_CMD}
+    found: dict[int, str] = {}
+    deadline = time.monotonic() + seconds
+    while (remaining := deadline - time.monotonic()) > 0:
+        frame = port.recv(remaining)
+        if frame is None:
+            break
+        fid = frame[0]
+        entry = classify(fid)
+        if entry is not None and entry[0] is Function.HEARTBEAT and entry[1] in nodes:
+            found[entry[1]] = f"node {entry[1]} is alive on the bus (its HEARTBEAT 0x{fid:03X})"
+        elif fid in ids:
+            found[fid] = f"{frame_names({fid})[0]} is already being sent by another node"
+    return found
+
+
+def replay_to_bus(path: str, bus_text: str, *, speed: float = 1.0, loop: bool = False, direction: str = "tx",
+                  allow_hardware: bool = False, stop_requested: Callable[[], bool] = lambda: False,
+                  max_loops: int | None = None, listen: float = LISTEN_S,
+                  say: Callable[[str], None] = lambda text: None) -> dict[str, Any]:
+    """The frames of one direction of a log back onto a bus at their recorded pace.
+
+    ``tx`` (the default) sends what the controller sent, ``rx`` what the drive and the sensor sent,
+    ``both`` everything. Before sending it listens for ``listen`` seconds and refuses to impersonate
+    a node that is answering on the bus (one line naming it); ``say`` is told what is sent."""
     if speed <= 0 or not math.isfinite(speed):
         raise UserError(f"--speed must be a positive number, got {speed}")
     if direction not in ("tx", "rx", "both"):
@@ -84,7 +125,7 @@ def replay_to_bus(path: str, bus_text: str, *, speed: float = 1.0, loop: bool = 
     spec = parse_bus_spec(bus_text)
     if spec.embedded:
         raise UserError("replay needs --bus (or --offline)")
-    if not spec.is_virtual and not allow_hardware:
+    if not is_virtual(spec) and not allow_hardware:
         raise UserError(f"bus {spec} is a hardware interface: replaying recorded torque commands onto a real "
                         "machine must be deliberate; add --allow-hardware")
     log: RunLog = read_log(path, frames=True)
@@ -96,10 +137,18 @@ def replay_to_bus(path: str, bus_text: str, *, speed: float = 1.0, loop: bool = 
     t0 = frames[0]["ts_ns"]
     offsets = [(f["ts_ns"] - t0) / 1e9 / speed for f in frames]
     items = [(f["id"], bytes(f["data"])) for f in frames]
+    ids = {fid for fid, _ in items}
     port = open_bus(spec)
     lateness: list[float] = []
     sent = loops = 0
     try:
+        if listen > 0:
+            answering = nodes_answering(port, ids, listen)
+            if answering:
+                raise UserError(f"replay onto {spec}: refusing to impersonate a live node: "
+                                f"{'; '.join(answering.values())} (replay the other --direction, or stop it)")
+        say(f"replaying {len(items)} {direction} frames of {path} onto {spec} at {speed:g}x: "
+            f"{', '.join(frame_names(ids))}")
         while True:
             start = time.perf_counter() + 0.005
             for (fid, data), off in zip(items, offsets, strict=True):
@@ -120,5 +169,5 @@ def replay_to_bus(path: str, bus_text: str, *, speed: float = 1.0, loop: bool = 
     finally:
         port.close()
     return {"mcap": path, "bus": str(spec), "direction": direction, "speed": speed, "frames_sent": sent,
-            "loops": loops, "lateness_us": percentiles_us(lateness),
+            "ids": frame_names(ids), "loops": loops, "lateness_us": percentiles_us(lateness),
             "duration_s": round(offsets[-1] if offsets else 0.0, 6)}

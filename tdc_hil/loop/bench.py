@@ -39,7 +39,7 @@ from tdc_hil.loop.clock import Clock, PerfClock
 from tdc_hil.loop.controller import ControllerNode, Mode, TickSink
 from tdc_hil.loop.link import Link
 from tdc_hil.loop.profile import DriveProfile
-from tdc_hil.loop.result import CpuPerTick, RunResult, timing_of
+from tdc_hil.loop.result import BusLoad, CpuPerTick, RunResult, timing_of
 from tdc_hil.loop.tdc.profile import TdcProfile
 from tdc_hil.wire.busload import BusLoadMeter
 from tdc_hil.wire.embedded import EmbeddedPort, embedded_channel, open_embedded
@@ -219,6 +219,7 @@ def _run(exp: Experiment, law: ControlLaw, link: Link, mode: Mode, handle: Drive
     node = ControllerNode(exp, law, profile, link.clock, mode, None, stop_requested)
     meter = BusLoadMeter()
     link.port.listeners.append(meter)
+    node.idle_work.append(meter.maybe_settle)
     sink = sink_factory(node.fields, handle.pid) if sink_factory is not None else None
     logger_pid = None
     if sink is not None:
@@ -235,10 +236,11 @@ def _run(exp: Experiment, law: ControlLaw, link: Link, mode: Mode, handle: Drive
 
     def started() -> None:  # from the first tick: the drive's start-up and the handshake are not ticks
         nonlocal before, cpu0
+        meter.start()
         before = [procfs.cpu_seconds(p) if p else None for p in pids]
         cpu0 = time.process_time()
 
-    record = node.run(started)
+    record = node.run(started, meter.stop)
     cpu = time.process_time() - cpu0 if cpu0 else 0.0
     after = [procfs.cpu_seconds(p) if p else None for p in pids]
     notes.extend(node.notes)
@@ -253,8 +255,18 @@ def _run(exp: Experiment, law: ControlLaw, link: Link, mode: Mode, handle: Drive
         controller=law.name, experiment=exp.experiment.name, mode=mode, bus=bus, ticks=n,
         tracking=TrackingError.of(record.error, error_unit(law.name)),
         timing=dataclasses.replace(timing, cpu_us_per_tick=cpu_per_tick),
-        bus_load_pct=round(meter.load_percent(ticks * exp.period), 3), frames=frames, drive_pid=handle.pid,
-        fault=record.fault), node
+        bus_load=bus_load(meter, n, exp.experiment.rate_hz, mode, record.ended - record.started),
+        frames=frames, drive_pid=handle.pid, fault=record.fault), node
+
+
+def bus_load(meter: BusLoadMeter, ticks: int, rate_hz: float, mode: Mode, wall: float) -> BusLoad:
+    """The load the run's frames put on a 1 Mbit/s classic bus: measured over the time that passed
+    (simulated time in lockstep: ticks x period; the loop's wall time in realtime), and the frame
+    set's nominal load (its bits per tick at the experiment's rate)."""
+    duration = ticks / rate_hz if mode == "lockstep" else wall
+    per_tick = meter.bits / ticks if ticks else 0.0
+    return BusLoad(round(meter.load_percent(duration), 3), round(100.0 * per_tick * rate_hz / 1e6, 3),
+                   "simulated" if mode == "lockstep" else "wall", meter.frames, meter.bits)
 
 
 def default_experiment() -> Path:

@@ -77,10 +77,14 @@ class ControllerNode:
         self.fields = self.layout.fields
         self.lever_arm = exp.plant.length if isinstance(exp.plant, PlantConfig) else 1.0
         self.notes: list[str] = []
+        self.idle_work: list[Callable[[], None]] = []
+        """Called once per tick after its work is done (realtime: before the wait for the next deadline)."""
 
-    def run(self, on_started: Callable[[], None] | None = None) -> LoopRecord:
+    def run(self, on_started: Callable[[], None] | None = None,
+            on_ended: Callable[[], None] | None = None) -> LoopRecord:
         """Bring-up, the ticks, disable. ``on_started`` runs once the drives are enabled, just before
-        the first tick (where per-tick CPU figures start counting)."""
+        the first tick (where per-tick CPU figures start counting), ``on_ended`` after the last tick,
+        before the disable."""
         exp, law, profile, clock = self.exp, self.law, self.profile, self.clock
         realtime = self.mode == "realtime"
         period = exp.period
@@ -91,6 +95,7 @@ class ControllerNode:
         row = self.layout.row
         measure = MeasurementSource(self.joints, self.lever_arm)
         sink = self.sink
+        idle = tuple(self.idle_work)
         fault: str | None = None
         missed_in_row = 0
         with rt.gc_held():
@@ -142,9 +147,13 @@ class ControllerNode:
                     if self.stop_requested():
                         fault = "interrupted"
                         break
+                    for work in idle:
+                        work()
             except BusFailure as exc:
                 fault = str(exc)
             ended = clock.now()
+            if on_ended is not None:
+                on_ended()
         profile.disable()
         self.notes.extend(profile.notes)
         return LoopRecord(np.frombuffer(errors), np.frombuffer(late_s), np.frombuffer(rtt_s), start, ended, fault)

@@ -50,6 +50,20 @@ class Timing:
         return out
 
 
+@dataclass(frozen=True)
+class BusLoad:
+    """What the run's frames would load a 1 Mbit/s classic CAN bus with (every frame's exact bits,
+    counted as can-utils' canframelen does): ``measured_pct`` over the time that passed (``basis``:
+    ``simulated`` time in lockstep, ``wall`` time in realtime), ``nominal_pct`` the frame set's bits
+    per tick at the experiment's rate."""
+
+    measured_pct: float
+    nominal_pct: float
+    basis: str
+    frames: int
+    bits: int
+
+
 @dataclass
 class RunResult:
     """One law's run against its drive: what it achieved, how it kept time, what the bus carried."""
@@ -61,7 +75,7 @@ class RunResult:
     ticks: int
     tracking: TrackingError
     timing: Timing
-    bus_load_pct: float
+    bus_load: BusLoad
     frames: dict[str, int]
     drive_pid: int | None
     fault: str | None = None
@@ -71,7 +85,9 @@ class RunResult:
     def as_json(self) -> dict[str, Any]:
         out: dict[str, Any] = {"controller": self.controller, "experiment": self.experiment,
                                **self.tracking.as_json(), "ticks": self.ticks, "mode": self.mode, "bus": self.bus,
-                               "timing": self.timing.as_json(), "bus_load_pct": self.bus_load_pct,
+                               "timing": self.timing.as_json(), "bus_load_pct": self.bus_load.measured_pct,
+                               "bus_load_nominal_pct": self.bus_load.nominal_pct,
+                               "bus_load_basis": self.bus_load.basis,
                                "frames": self.frames, "drive_pid": self.drive_pid}
         if self.fault:
             out["fault"] = self.fault

@@ -40,7 +40,7 @@ def run_table(results: Sequence[RunResult]) -> str:
         t, e = r.timing, r.tracking
         rows.append([r.controller, f"{fmt(e.max)} {e.unit}", f"{fmt(e.mean)} {e.unit}", f"{fmt(e.rms)} {e.unit}",
                      r.ticks, fmt(t.rate_hz, ".1f"), fmt(t.lateness_us.p99, ".1f"), fmt(t.rtt_us.p50, ".1f"),
-                     fmt(t.rtt_us.p99, ".1f"), t.lost_replies, fmt(r.bus_load_pct, ".2f")])
+                     fmt(t.rtt_us.p99, ".1f"), t.lost_replies, fmt(r.bus_load.measured_pct, ".2f")])
     out = table(headers, rows)
     logs = [f"  {r.controller}: {r.mcap}" for r in results if r.mcap]
     if logs:

@@ -1,20 +1,32 @@
-"""Bits on the wire of classic CAN frames, counted the way can-utils' ``canframelen`` does.
+"""Bits on the wire of classic CAN frames, counted the way can-utils' ``canframelen`` does, and the
+bus load a run measured from them.
 
-vcan and udp_multicast have no bitrate, so the load a frame set would put on a real 1 Mbit/s bus is
-computed, not measured: ``exact`` mode builds the frame's bit stream (SOF to the end of the CRC),
-computes the CRC-15 (poly 0x4599) and counts the stuff bits (one after every five equal bits,
-the stuff bit starting the next run), then adds CRC delimiter, ACK slot, ACK delimiter, EOF (7)
-and intermission (3). ``worstcase`` and ``no_stuffing`` are canframelen's other two modes.
+vcan and udp_multicast have no bitrate, so the load a run's frames would put on a real bus is
+computed from them: ``exact`` mode builds each frame's bit stream (SOF to the end of the CRC),
+computes the CRC-15 (poly 0x4599) and counts the stuff bits (one after every five equal bits, the
+stuff bit starting the next run), then adds CRC delimiter, ACK slot, ACK delimiter, EOF (7) and
+intermission (3). ``worstcase`` is canframelen's bound of can-utils 2020.11 and later,
+``55 + 10 n`` bits for a standard frame (``80 + 10 n`` extended: one stuff bit per four bits, the
+stuff bits themselves stuffed); ``no_stuffing`` its plain count.
+
+:class:`BusLoadMeter` counts every frame exactly: a frame listener that only buffers (a few tenths of
+a microsecond in the loop) and counts the buffered frames in vectorised batches (about 0.1 µs a
+frame), so the 1 kHz loop pays almost nothing for an exact figure.
 """
 
 from __future__ import annotations
 
+from array import array
 from collections.abc import Iterable
 from typing import Literal
+
+import numpy as np
 
 Mode = Literal["exact", "worstcase", "no_stuffing"]
 
 TRAILER_BITS = 3 + 7 + 3  # CRC delimiter, ACK slot and delimiter; EOF; intermission
+CRC_POLY = 0x4599
+EFF_FLAG, RTR_FLAG, ERR_FLAG = 0x80000000, 0x40000000, 0x20000000
 
 
 def _bits(value: int, width: int) -> list[int]:
@@ -27,22 +39,45 @@ def crc15(bits: list[int]) -> int:
         feedback = ((crc >> 14) & 1) ^ bit
         crc = (crc << 1) & 0x7FFF
         if feedback:
-            crc ^= 0x4599
+            crc ^= CRC_POLY
     return crc
 
 
 def stuff_bits(bits: list[int]) -> int:
     """Number of stuff bits the transmitter inserts into ``bits``."""
-    stuffed, run_bit, run = 0, -1, 0
+    stuffed, _ = _stuff(bits, _START)
+    return stuffed
+
+
+# run state of the bit stuffer: (bit << 2) | (run length - 1) for runs of 1..4 equal bits; _START
+# before the first bit (SOF)
+_START = 8
+
+
+def _stuff(bits: list[int], state: int) -> tuple[int, int]:
+    """(stuff bits inserted into ``bits``, the run state after them) from run ``state``."""
+    if state == _START:
+        bit, run = -1, 0
+    else:
+        bit, run = state >> 2, (state & 3) + 1
+    stuffed = 0
     for b in bits:
-        if b == run_bit:
+        if b == bit:
             run += 1
         else:
-            run_bit, run = b, 1
+            bit, run = b, 1
         if run == 5:
             stuffed += 1
-            run_bit, run = 1 - b, 1  # the stuff bit has the opposite level and starts a new run
-    return stuffed
+            bit, run = 1 - b, 1  # the stuff bit has the opposite level and starts a new run
+    return stuffed, (bit << 2) | (run - 1)
+
+
+def _head(arbitration_id: int, dlc: int, extended: bool) -> list[int]:
+    """SOF, arbitration and control fields of a data frame."""
+    if extended:
+        return ([0] + _bits(arbitration_id >> 18, 11) + [1, 1] + _bits(arbitration_id & 0x3FFFF, 18)
+                + [0, 0, 0] + _bits(dlc, 4))
+    return [0] + _bits(arbitration_id, 11) + [0, 0, 0] + _bits(dlc, 4)
 
 
 def frame_bits(arbitration_id: int, data: bytes, extended: bool = False, mode: Mode = "exact") -> int:
@@ -53,12 +88,8 @@ def frame_bits(arbitration_id: int, data: bytes, extended: bool = False, mode: M
     if mode == "no_stuffing":
         return (67 if extended else 47) + 8 * n
     if mode == "worstcase":
-        return ((389 if extended else 269) + 48 * n) // 5
-    if extended:
-        head = ([0] + _bits(arbitration_id >> 18, 11) + [1, 1] + _bits(arbitration_id & 0x3FFFF, 18)
-                + [0, 0, 0] + _bits(n, 4))
-    else:
-        head = [0] + _bits(arbitration_id, 11) + [0, 0, 0] + _bits(n, 4)
+        return (80 if extended else 55) + 10 * n
+    head = _head(arbitration_id, n, extended)
     for byte in data:
         head += _bits(byte, 8)
     stream = head + _bits(crc15(head), 15)
@@ -73,30 +104,154 @@ def load_percent(frames: Iterable[tuple[int, bytes]], duration: float, bitrate: 
     return 100.0 * total / (bitrate * duration)
 
 
-class BusLoadMeter:
-    """A frame listener: counts frames per id and the exact bit length of the first few of each id.
+# ------------------------------------------------------------------ vectorised exact counting
+def _tables() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(stuffing by (state, byte), stuffing by (state, 7 bits), CRC-15 by byte): each stuffing entry
+    is ``(state after << 8) | stuff bits``; the CRC table advances the CRC by one byte."""
+    stuff8 = np.zeros(9 * 256, dtype=np.uint16)
+    stuff7 = np.zeros(9 * 128, dtype=np.uint16)
+    for state in range(9):
+        for value in range(256):
+            n, after = _stuff(_bits(value, 8), state)
+            stuff8[state * 256 + value] = (after << 8) | n
+        for value in range(128):
+            n, after = _stuff(_bits(value, 7), state)
+            stuff7[state * 128 + value] = (after << 8) | n
+    crc = np.zeros(256, dtype=np.uint16)
+    for value in range(256):
+        c = value << 7
+        for _ in range(8):
+            c = ((c << 1) ^ CRC_POLY) if c & 0x4000 else (c << 1)
+            c &= 0x7FFF
+        crc[value] = c
+    return stuff8, stuff7, crc
 
-    Stuffing depends on the payload, so the first ``SAMPLES_PER_ID`` frames of each id are measured
-    exactly and their mean stands for the rest (the cyclic frames' payloads vary little).
+
+_STUFF8, _STUFF7, _CRC8 = _tables()
+_heads: dict[int, tuple[int, int, int, int]] = {}
+
+
+def _head_state(key: int) -> tuple[int, int, int, int]:
+    """(bits, stuff bits, run state, CRC) after the head of frames with ``key`` = id | flags, dlc << 32."""
+    found = _heads.get(key)
+    if found is None:
+        fid, dlc = key & 0xFFFFFFFF, key >> 32
+        head = _head(fid & 0x1FFFFFFF, dlc, bool(fid & EFF_FLAG))
+        n, state = _stuff(head, _START)
+        found = _heads[key] = (len(head), n, state, crc15(head))
+    return found
+
+
+def frame_bits_many(ids: np.ndarray, data: np.ndarray, dlc: np.ndarray) -> np.ndarray:
+    """:func:`frame_bits` (exact) of many frames at once: ``ids`` with the EFF flag for 29-bit ids,
+    ``data`` (n, 8) bytes (beyond ``dlc`` ignored), ``dlc`` (n,)."""
+    if ids.size == 0:
+        return np.zeros(0, dtype=np.int64)
+    keys = ids.astype(np.int64) | (dlc.astype(np.int64) << 32)
+    unique, inverse = np.unique(keys, return_inverse=True)
+    heads = np.array([_head_state(int(k)) for k in unique], dtype=np.int64).reshape(-1, 4)[inverse]
+    bits = heads[:, 0] + 8 * dlc.astype(np.int64) + 15 + TRAILER_BITS
+    stuffed = heads[:, 1].copy()
+    x = heads[:, 2] << 8                     # (state << 8) | stuffs of the last step
+    crc = heads[:, 3]
+    for k in range(8):
+        byte = data[:, k].astype(np.int64)
+        active = dlc > k
+        nxt = _STUFF8[(x >> 8) * 256 + byte].astype(np.int64)
+        x = np.where(active, nxt, x & 0xF00)
+        stuffed += np.where(active, nxt & 0xFF, 0)
+        crc = np.where(active, ((crc << 8) & 0x7FFF) ^ _CRC8[((crc >> 7) ^ byte) & 0xFF], crc)
+    # the 15 CRC bits: their top 8, then the low 7
+    x = _STUFF8[(x >> 8) * 256 + (crc >> 7)].astype(np.int64)
+    stuffed += x & 0xFF
+    x = _STUFF7[(x >> 8) * 128 + (crc & 0x7F)].astype(np.int64)
+    stuffed += x & 0xFF
+    total: np.ndarray = bits + stuffed
+    return total
+
+
+class BusLoadMeter:
+    """A frame listener: the exact bits of every data frame on the bus (both ways), and the load they
+    make over the time that passed.
+
+    Error frames (SocketCAN's ERR flag) are the driver's reports, not frames on the wire, and are left
+    out; a remote frame counts as a data frame of its DLC with no data field.
     """
 
-    SAMPLES_PER_ID = 64
+    BATCH = 512          # frames counted at once by :meth:`maybe_settle` (about 0.2 ms of work)
+    LIMIT = 1 << 16      # frames buffered at most (the listener settles itself beyond that)
 
     def __init__(self) -> None:
-        self.count: dict[int, int] = {}
-        self.samples: dict[int, list[int]] = {}
+        self.counting = True
+        self._reset()
+
+    def _reset(self) -> None:
+        self.frames = 0
+        self.bits = 0
+        self.first_ts: float | None = None
+        self.last_ts: float | None = None
+        self._ids = array("Q")
+        self._data: list[bytes] = []
+        self._batch_first = 0.0
 
     def __call__(self, ts: float, fid: int, data: bytes, is_tx: bool) -> None:
-        n = self.count[fid] = self.count.get(fid, 0) + 1
-        if n <= self.SAMPLES_PER_ID and fid < 0x800:
-            self.samples.setdefault(fid, []).append(frame_bits(fid, data))
+        # only buffering here: this runs for every frame inside the loop
+        if not self.counting:
+            return
+        if not self._data:
+            self._batch_first = ts
+        self._ids.append(fid)
+        self._data.append(data)
+        self.last_ts = ts
+        if len(self._data) >= self.LIMIT:
+            self.settle()
+
+    def start(self) -> None:
+        """Count from now on only (what came before is forgotten)."""
+        self._reset()
+        self.counting = True
+
+    def stop(self) -> None:
+        """Count what is buffered, and nothing after."""
+        self.settle()
+        self.counting = False
+
+    def maybe_settle(self) -> None:
+        """Count the buffer once a batch is full: the loop calls this where it has time to spare."""
+        if len(self._data) >= self.BATCH:
+            self.settle()
+
+    def settle(self) -> None:
+        """Count the buffered frames."""
+        datas = self._data
+        if not datas:
+            return
+        if self.first_ts is None:
+            self.first_ts = self._batch_first
+        ids = np.frombuffer(self._ids, dtype=np.uint64).astype(np.int64)
+        keep = (ids & ERR_FLAG) == 0
+        dlc = np.fromiter(map(len, datas), dtype=np.int64, count=len(datas))
+        if dlc.min() == 8 and dlc.max() == 8:   # the cyclic frames: no padding needed
+            raw = b"".join(datas)
+        else:
+            raw = b"".join(d if len(d) == 8 else d[:8].ljust(8, b"\0") for d in datas)
+            np.minimum(dlc, 8, out=dlc)
+        data = np.frombuffer(raw, dtype=np.uint8).reshape(-1, 8)
+        bits = frame_bits_many((ids & ~RTR_FLAG)[keep], data[keep], dlc[keep])
+        self.bits += int(bits.sum())
+        self.frames += int(keep.sum())
+        self._ids = array("Q")
+        self._data = []
 
     def load_percent(self, duration: float, bitrate: float = 1e6) -> float:
+        """The load (%) of every frame counted, over ``duration`` seconds at ``bitrate``."""
+        self.settle()
         if duration <= 0:
             return 0.0
-        bits = 0.0
-        for fid, n in self.count.items():
-            s = self.samples.get(fid)
-            per = (sum(s) / len(s)) if s else 130.0  # extended / remote / junk ids: roughly a full frame
-            bits += n * per
-        return 100.0 * bits / (bitrate * duration)
+        return 100.0 * self.bits / (bitrate * duration)
+
+    def span(self) -> float:
+        """Seconds from the first frame heard to the last."""
+        if self.first_ts is None or self.last_ts is None:
+            return 0.0
+        return self.last_ts - self.first_ts

@@ -61,15 +61,26 @@ class BusSpec:
     def embedded(self) -> bool:
         return self.text == ""
 
-    @property
-    def is_virtual(self) -> bool:
-        """True for buses that cannot reach a machine: virtual, udp_multicast and vcan."""
-        if self.interface in VIRTUAL_INTERFACES:
-            return True
-        return self.interface == "socketcan" and self.channel.startswith("vcan")
-
     def __str__(self) -> str:
         return self.text or "embedded"
+
+
+SYSFS_NET = "/sys/class/net"
+
+
+def is_virtual(spec: BusSpec, sysfs: str = SYSFS_NET) -> bool:
+    """True for a bus that cannot reach a machine: python-can's virtual bus, udp_multicast, and a
+    SocketCAN interface the kernel lists as virtual (vcan, vxcan: its device lives under
+    ``/sys/devices/virtual``). An interface that is not there, or any other interface, is not:
+    the name alone (``vcan0``) proves nothing."""
+    if spec.interface in VIRTUAL_INTERFACES:
+        return True
+    if spec.interface != "socketcan":
+        return False
+    path = os.path.join(sysfs, spec.channel)
+    if not os.path.exists(path):
+        return False
+    return "/devices/virtual/" in os.path.realpath(path)
 
 
 class Port(Protocol):
@@ -182,13 +193,15 @@ class CanPort:
 
     # -- sending ---------------------------------------------------------------------------
     def send(self, arbitration_id: int, data: bytes) -> float:
-        """Send one classic frame; returns the send timestamp (time.time() seconds)."""
+        """Send one classic frame; returns its timestamp (time.time() seconds), taken just before the
+        frame is handed to the interface: the frame cannot leave earlier, so a reply (stamped by the
+        kernel on receipt) is always later than the command it answers."""
         msg = self._message(arbitration_id=arbitration_id, data=data, is_extended_id=False, check=False)
+        ts = time.time()
         try:
             self._bus.send(msg)
         except (can.CanError, OSError) as exc:
             raise BusFailure(f"bus {self.spec}: send failed: {exc}") from exc
-        ts = time.time()
         if self._drop_own_echo:
             self._sent_ids.add(arbitration_id)
         for listener in self.listeners:
