@@ -7,7 +7,7 @@ VENV   ?= .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 
-.PHONY: run test test-socketcan bench lint dbc clean
+.PHONY: run test test-socketcan bench lint dbc eds clean
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -34,6 +34,9 @@ lint: $(STAMP)
 
 dbc: $(STAMP)
 	$(VENV)/bin/tdc-hil dbc -o configs/tdc_hil.dbc
+
+eds: $(STAMP)
+	$(PY) -m tdc_hil.wire.canopen.eds configs
 
 clean:
 	rm -rf $(VENV) build *.egg-info .pytest_cache

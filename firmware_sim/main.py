@@ -8,6 +8,7 @@ import signal
 import sys
 import time
 from collections.abc import Callable
+from typing import Protocol
 
 from tdc_hil.config.experiment import replace
 from tdc_hil.config.files import load_drive_file
@@ -15,15 +16,28 @@ from tdc_hil.errors import UserError
 from tdc_hil.host import rt
 from tdc_hil.wire.ports import BusPort, open_bus, parse_bus_spec
 
+from .cia402 import Cia402Drive
 from .drive import ClockMode, DriveNode
 
 DRIVE_PRIORITY = 40  # SCHED_FIFO in realtime mode: below the controller (50), above everything else
 
 
+class Node(Protocol):
+    """What DriveLoop needs of a drive profile's node (DriveNode for tdc, Cia402Drive for cia402)."""
+
+    clock: Callable[[], float]
+
+    def handle_frame(self, arbitration_id: int, data: bytes) -> None: ...
+
+    def poll(self) -> None: ...
+
+    def next_event(self) -> float: ...
+
+
 class DriveLoop:
     """Receive frames, hand them to the node, run its timers; until stopped."""
 
-    def __init__(self, port: BusPort, node: DriveNode) -> None:
+    def __init__(self, port: BusPort, node: Node) -> None:
         self.port = port
         self.node = node
         self.running = True
@@ -53,6 +67,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--bus", required=True, help="bus spec: vcan0, udp_multicast:239.74.163.2, virtual:NAME ...")
     ap.add_argument("--plant", required=True, help="plant/drive YAML (or an experiment file)")
     ap.add_argument("--mode", choices=("realtime", "lockstep"), default="lockstep")
+    ap.add_argument("--profile", choices=("tdc", "cia402"), default=None,
+                    help="the drive's protocol (default: drive.profile of the plant file, tdc)")
     ap.add_argument("--node", type=int, default=None, help="override the drive's node id")
     ap.add_argument("--rate", type=float, default=None, help="the controller's rate (Hz), for the watchdog")
     ap.add_argument("--exit-with-parent", action="store_true", help="exit when the parent process goes away")
@@ -66,6 +82,8 @@ def main(argv: list[str] | None = None) -> int:
             cfg = replace(cfg, drive=replace(cfg.drive, node_id=args.node))
         if args.rate is not None:
             cfg = replace(cfg, rate_hz=args.rate)
+        if args.profile is not None:
+            cfg = replace(cfg, drive=replace(cfg.drive, profile=args.profile))
         port = open_bus(parse_bus_spec(args.bus))
     except UserError as exc:
         print(f"firmware_sim: error: {exc}", file=sys.stderr)
@@ -74,6 +92,8 @@ def main(argv: list[str] | None = None) -> int:
     notes = rt.setup_realtime(args.realtime_priority if mode == "realtime" else 0, None)
     for note in notes:
         print(f"firmware_sim: {note}", file=sys.stderr)
+    if cfg.drive.profile == "cia402":
+        return _run_cia402(Cia402Drive(cfg, port.send, time.perf_counter, mode), port, args)
     node = DriveNode(cfg, port.send, time.perf_counter, mode)
     loop = DriveLoop(port, node)
     parent = os.getppid()
@@ -97,5 +117,30 @@ def main(argv: list[str] | None = None) -> int:
         print(f"firmware_sim: node {node.node} stopped: {c.commands} commands, {c.bad_frames} bad, "
               f"{c.stale_commands} stale, {c.unknown_frames} unknown, {c.foreign_frames} foreign, "
               f"faults {dict(c.faults) or 'none'}", file=sys.stderr)
+        port.close()
+    return 0
+
+
+def _run_cia402(node: Cia402Drive, port: BusPort, args: argparse.Namespace) -> int:
+    """The cia402 profile's drive process: boot-up messages, then the loop, until stopped."""
+    loop = DriveLoop(port, node)
+    parent = os.getppid()
+
+    def stop(signum: int, frame: object) -> None:
+        loop.running = False
+
+    signal.signal(signal.SIGTERM, stop)
+    signal.signal(signal.SIGINT, stop)
+    if args.ready_file:
+        with open(args.ready_file + ".tmp", "w") as f:
+            f.write(str(os.getpid()))
+        os.replace(args.ready_file + ".tmp", args.ready_file)
+    node.start()
+    keep: Callable[[], bool] = (lambda: parent_alive(parent)) if args.exit_with_parent else (lambda: True)
+    try:
+        loop.run(keep)
+    finally:
+        node.shutdown()
+        print(f"firmware_sim: cia402 node {node.node} stopped: {node.summary()}", file=sys.stderr)
         port.close()
     return 0

@@ -173,6 +173,9 @@ class DriveConfig:
     """The simulated servo drive: limits, watchdog, encoder and F/T models."""
 
     node_id: int = field(default=1, metadata=_m("CAN node id", ge=1, le=0x0F))
+    profile: Literal["tdc", "cia402"] = field(
+        default="tdc", metadata=_m("the drive's protocol: tdc (the bench's frames) or cia402 (CANopen CiA 402, "
+                                   "cyclic synchronous torque; configs/tdc_hil_drive.eds)"))
     torque_limit: float = field(default=300.0, metadata=_m("saturation of the applied torque", "Nm", gt=0))
     position_limits: tuple[float, float] = (-3.0, 3.0)
     velocity_limit: float = field(
