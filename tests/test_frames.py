@@ -152,6 +152,7 @@ def test_only_frames_packs_bytes() -> None:
                 if rel not in ("tdc_hil/wire/ports.py", "tdc_hil/logs/canfile.py"):
                     offenders.append(f"{rel} imports can")
             if "struct.Struct(" in text or "struct.pack(" in text:
-                if rel not in ("tdc_hil/wire/frames.py", "tdc_hil/logs/writer.py", "tdc_hil/logs/reader.py"):
+                if rel not in ("tdc_hil/wire/frames.py", "tdc_hil/logs/writer.py", "tdc_hil/logs/reader.py") \
+                        and not rel.startswith("tdc_hil/wire/canopen/"):  # the one place for CANopen bytes
                     offenders.append(f"{rel} packs bytes")
     assert not offenders, offenders

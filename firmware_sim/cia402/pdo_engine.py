@@ -7,7 +7,7 @@ the other parameters; mapping count 0; the entries; the count n; the COB-ID with
 checks: a mapping may change only while the PDO is invalid and its count is 0 (0x08000022); an entry
 must name an existing, PDO-mappable object of the right size and direction (0x06040041); the count
 may not make the PDO longer than 64 bits (0x06040042); a valid PDO's CAN-ID cannot change, and
-29-bit ids, restricted ids (CiA 301 table 43) and RTR on TPDOs are refused (0x06090030); transmission
+29-bit ids, restricted ids (CiA 301 table 43) and the SYNC's 0x080, and RTR on TPDOs are refused (0x06090030); transmission
 types 241-253 are refused (0x06090030; no RTR). The engine compiles the records when the node enters
 OPERATIONAL (:meth:`configure`), so a new mapping takes effect at NMT start.
 
@@ -27,7 +27,7 @@ from dataclasses import dataclass, field
 
 from tdc_hil.errors import CodecError
 from tdc_hil.wire.canopen import datatypes
-from tdc_hil.wire.canopen.cobid import CAN_ID_MASK, PDO_EXTENDED, PDO_INVALID, PDO_NO_RTR, is_restricted
+from tdc_hil.wire.canopen.cobid import CAN_ID_MASK, PDO_EXTENDED, PDO_INVALID, PDO_NO_RTR, SYNC_ID, is_restricted
 from tdc_hil.wire.canopen.datatypes import DataType, Value
 from tdc_hil.wire.canopen.nmt import NmtState
 from tdc_hil.wire.canopen.pdo import (
@@ -120,7 +120,7 @@ class PdoEngine:
                 raise SdoAbort(AbortCode.VALUE_RANGE_EXCEEDED, "CAN-ID beyond 11 bits")
             old = expect_int(od.get(com, 1))
             if not v & PDO_INVALID:
-                if is_restricted(v & CAN_ID_MASK):
+                if is_restricted(v & CAN_ID_MASK) or v & CAN_ID_MASK == SYNC_ID:
                     raise SdoAbort(AbortCode.VALUE_RANGE_EXCEEDED, f"CAN-ID 0x{v & CAN_ID_MASK:03X} is restricted")
                 if not old & PDO_INVALID and (old & CAN_ID_MASK) != (v & CAN_ID_MASK):
                     raise SdoAbort(AbortCode.VALUE_RANGE_EXCEEDED, "a valid PDO's CAN-ID cannot change")
