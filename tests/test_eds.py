@@ -8,7 +8,13 @@ import canopen
 import pytest
 
 from tdc_hil.wire.canopen.eds import DRIVE_EDS, FT_SENSOR_EDS, shipped_files
-from tdc_hil.wire.canopen.od import Access, ObjectDictionary, ObjectType, drive_dictionary, ft_sensor_dictionary
+from tdc_hil.wire.canopen.od import (
+    Access,
+    ObjectDictionary,
+    ObjectType,
+    drive_dictionary,
+    ft_sensor_dictionary,
+)
 
 ROOT = Path(__file__).resolve().parent.parent
 ACCESS = {Access.RO: "ro", Access.WO: "wo", Access.RW: "rw", Access.CONST: "const"}

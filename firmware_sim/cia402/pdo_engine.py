@@ -27,7 +27,14 @@ from dataclasses import dataclass, field
 
 from tdc_hil.errors import CodecError
 from tdc_hil.wire.canopen import datatypes
-from tdc_hil.wire.canopen.cobid import CAN_ID_MASK, PDO_EXTENDED, PDO_INVALID, PDO_NO_RTR, SYNC_ID, is_restricted
+from tdc_hil.wire.canopen.cobid import (
+    CAN_ID_MASK,
+    PDO_EXTENDED,
+    PDO_INVALID,
+    PDO_NO_RTR,
+    SYNC_ID,
+    is_restricted,
+)
 from tdc_hil.wire.canopen.datatypes import DataType, Value
 from tdc_hil.wire.canopen.nmt import NmtState
 from tdc_hil.wire.canopen.pdo import (
