@@ -1,0 +1,117 @@
+"""Our simulated CiA 402 drive against python canopen, an independent CANopen master (unmodified).
+
+In-process over python-can's virtual bus (fast, every run), and as two processes over udp_multicast
+(``python -m firmware_sim --profile cia402``), which needs the private network namespace ``make test``
+runs in. The same checks over SocketCAN are in tests/test_socketcan.py.
+"""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+import threading
+import time
+from collections.abc import Iterator
+from pathlib import Path
+
+import canopen
+import pytest
+from canopen_peer import PAPER_ARM, ROOT, p402_run, sdo_checks
+from conftest import multicast_group
+
+from firmware_sim.cia402 import Cia402Drive
+from firmware_sim.main import DriveLoop
+from tdc_hil.config.files import load_drive_file
+from tdc_hil.wire.ports import namespace_is_isolated, open_bus, parse_bus_spec
+
+
+@pytest.fixture()
+def in_process() -> Iterator[tuple[canopen.Network, Cia402Drive]]:
+    """Our drive in a thread on a python-can virtual channel, python canopen's network on the same one."""
+    channel = f"cia402-peer-{os.getpid()}-{time.monotonic_ns()}"
+    port = open_bus(parse_bus_spec(f"virtual:{channel}"))
+    drive = Cia402Drive(load_drive_file(PAPER_ARM), port.send, time.perf_counter, "lockstep")
+    loop = DriveLoop(port, drive)
+    network = canopen.Network()
+    network.connect(interface="virtual", channel=channel)
+    thread = threading.Thread(target=loop.run, daemon=True)
+    thread.start()
+    drive.start()
+    time.sleep(0.05)
+    try:
+        yield network, drive
+    finally:
+        loop.running = False
+        thread.join(2.0)
+        network.disconnect()
+        port.close()
+
+
+def test_sdo_client_in_process(in_process: tuple[canopen.Network, Cia402Drive]) -> None:
+    network, drive = in_process
+    sdo_checks(network)
+    assert drive.counters.sdo_requests > 20 and drive.axes[0].sdo.aborts_sent == 10 and drive.ft.sdo.aborts_sent == 1
+
+
+def test_base_node_402_in_process(in_process: tuple[canopen.Network, Cia402Drive]) -> None:
+    network, drive = in_process
+    seen = p402_run(network, seconds=0.75)
+    c = drive.counters
+    assert c.syncs >= 1000 and c.bad_syncs == 0 and c.bad_rpdos == 0 and not c.faults
+    assert seen["tpdo1"] >= 1000
+
+
+def start_drive(bus: str, tmp_path: Path, network: canopen.Network) -> subprocess.Popen[str]:
+    """``python -m firmware_sim --profile cia402`` on ``bus``; returns once both nodes have booted."""
+    ready = tmp_path / "drive.ready"
+    drive = subprocess.Popen([sys.executable, "-m", "firmware_sim", "--profile", "cia402", "--bus", bus,
+                              "--plant", str(PAPER_ARM), "--mode", "lockstep", "--ready-file", str(ready)],
+                             cwd=ROOT, stderr=subprocess.PIPE, text=True)
+    booted: set[int] = set()
+    done = threading.Event()
+
+    def on_message(can_id: int, data: bytearray, timestamp: float) -> None:
+        if bytes(data) == b"\x00":
+            booted.add(can_id - 0x700)
+            if {1, 16} <= booted:
+                done.set()
+
+    network.subscribe(0x701, on_message)
+    network.subscribe(0x710, on_message)
+    if not done.wait(120):
+        drive.kill()
+        pytest.fail(f"no boot-up from the drive: {drive.communicate()[1]}")
+    network.unsubscribe(0x701)
+    network.unsubscribe(0x710)
+    return drive
+
+
+def stop_drive(drive: subprocess.Popen[str]) -> str:
+    drive.terminate()
+    _, err = drive.communicate(timeout=30)
+    assert drive.returncode == 0, err
+    return err
+
+
+@pytest.mark.multiprocess
+@pytest.mark.skipif(not namespace_is_isolated(), reason="udp_multicast only inside a private network namespace "
+                    "(make test, or tdc-hil netns -- pytest)")
+def test_base_node_402_drives_a_separate_drive_process_over_udp_multicast(tmp_path: Path) -> None:
+    group = multicast_group("cia402-peer")
+    network = canopen.Network()
+    network.connect(interface="udp_multicast", channel=group)
+    try:
+        drive = start_drive(f"udp_multicast:{group}", tmp_path, network)
+        try:
+            sdo_checks(network)
+            network.nodes.clear()
+            seen = p402_run(network, seconds=1.5)
+        finally:
+            err = stop_drive(drive)
+    finally:
+        network.disconnect()
+    assert seen["tpdo1"] >= 2000, seen
+    line = next(ln for ln in err.splitlines() if "stopped" in ln)
+    syncs = int(line.split("stopped: ")[1].split(" SYNCs")[0])
+    assert syncs >= 2000 and "faults none" in line and "(0 refused)" in line, line
