@@ -240,8 +240,9 @@ def test_the_drive_dictionary_has_what_cia402_cst_needs() -> None:
     for index in (0x1000, 0x1001, 0x1005, 0x1006, 0x1007, 0x1008, 0x1017, 0x1018, 0x6040, 0x6041, 0x6060, 0x6061,
                   0x6064, 0x606C, 0x6071, 0x6072, 0x6076, 0x6077, 0x60C2, 0x6502, 0x1400, 0x1600, 0x1800, 0x1A00):
         assert index in od, hex(index)
-    assert od.entry(0x1000, 0).default == 0x00020192   # type: ignore[union-attr]
-    assert od.entry(0x6502, 0).default == 1 << 9        # type: ignore[union-attr]  CST only
+    device_type, modes = od.entry(0x1000, 0), od.entry(0x6502, 0)
+    assert device_type is not None and device_type.default == 0x00020192
+    assert modes is not None and modes.default == 1 << 9   # CST only
 
 
 def test_the_codec_imports_nothing_above_wire() -> None:

@@ -205,7 +205,7 @@ def test_reset_node_restores_the_dictionary_and_the_power_state() -> None:
     b.nmt(NmtCommand.RESET_NODE)
     assert b.frames(0x701) == [b"\x00"] and b.frames(0x710) == [b"\x00"]
     assert b.axis.power.state is S.SWITCH_ON_DISABLED
-    assert b.axis.od.get(0x6072) == 30000 and b.axis.od.get(0x6041) & 0x4F == 0x40
+    assert b.axis.od.get(0x6072) == 30000 and b.axis.od.get_int(0x6041) & 0x4F == 0x40
 
 
 def test_leaving_operational_while_enabled_disables_voltage() -> None:
@@ -406,11 +406,11 @@ def test_a_positive_torque_turns_the_link_positive_and_torque_needs_cst() -> Non
         b.rpdo1(word, 5.0, mode=0)        # enabled, but no mode of operation: no torque, brake on
         b.sync()
     assert b.axis.power.state is S.OPERATION_ENABLED and b.drive.plant.position == 0.0
-    assert not b.axis.od.get(0x6041) & 0x1000
+    assert not b.axis.od.get_int(0x6041) & 0x1000
     for _ in range(100):
         b.rpdo1(0x0F, 5.0)
         b.sync()
-    assert b.drive.plant.position > 0.0 and b.axis.od.get(0x6041) & 0x1000     # bit 12: follows the command
+    assert b.drive.plant.position > 0.0 and b.axis.od.get_int(0x6041) & 0x1000     # bit 12: follows the command
     assert b.axis.od.get(0x2001) == 500_000 and b.axis.od.get(0x6077) == 500
 
 
@@ -420,7 +420,7 @@ def test_max_torque_saturates_and_sets_internal_limit_active() -> None:
     b.enable()
     b.rpdo1(0x0F, 50.0)
     b.sync()
-    assert b.axis.od.get(0x2001) == 200_000 and b.axis.od.get(0x6041) & 0x0800
+    assert b.axis.od.get(0x2001) == 200_000 and b.axis.od.get_int(0x6041) & 0x0800
 
 
 # ------------------------------------------------------------------------------ faults, EMCY

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
 import canopen
 import pytest
@@ -28,15 +29,15 @@ def test_shipped_eds_files_are_current() -> None:
 @pytest.mark.parametrize(("name", "od", "node"), [(DRIVE_EDS, drive_dictionary(), 3),
                                                    (FT_SENSOR_EDS, ft_sensor_dictionary(), 16)])
 def test_python_canopen_reads_every_object(name: str, od: ObjectDictionary, node: int) -> None:
-    imported = canopen.objectdictionary.import_od(str(ROOT / "configs" / name), node)
+    imported: Any = canopen.objectdictionary.import_od(str(ROOT / "configs" / name), node)
     assert sorted(imported) == sorted(o.index for o in od.objects)
     for obj in od.objects:
-        theirs = imported[obj.index]
-        kind = {ObjectType.VAR: canopen.objectdictionary.ODVariable, ObjectType.ARRAY: canopen.objectdictionary.ODArray,
+        theirs: Any = imported[obj.index]
+        kind: Any = {ObjectType.VAR: canopen.objectdictionary.ODVariable, ObjectType.ARRAY: canopen.objectdictionary.ODArray,
                 ObjectType.RECORD: canopen.objectdictionary.ODRecord}[obj.kind]
         assert isinstance(theirs, kind), hex(obj.index)
         for entry in obj.entries:
-            var = theirs if obj.kind is ObjectType.VAR else theirs[entry.subindex]
+            var: Any = theirs if obj.kind is ObjectType.VAR else theirs[entry.subindex]
             where = f"0x{entry.index:04X}sub{entry.subindex}"
             assert var.data_type == int(entry.data_type), where
             assert var.access_type == ACCESS[entry.access], where
@@ -57,6 +58,6 @@ def test_python_canopen_reads_every_object(name: str, od: ObjectDictionary, node
 def test_the_eds_says_the_torque_scaling() -> None:
     text = (ROOT / "configs" / DRIVE_EDS).read_text()
     assert "0.01 mNm" in text and "per mille" in text and "10000 mNm" in text
-    imported = canopen.objectdictionary.import_od(str(ROOT / "configs" / DRIVE_EDS), 1)
+    imported: Any = canopen.objectdictionary.import_od(str(ROOT / "configs" / DRIVE_EDS), 1)
     assert "0x2000 target torque high resolution" in imported.comments
     assert imported[0x6076].default == 10_000 and imported[0x2000].data_type == 0x0004
