@@ -35,9 +35,9 @@ def in_process() -> Iterator[tuple[canopen.Network, Cia402Drive]]:
     loop = DriveLoop(port, drive)
     network = canopen.Network()
     network.connect(interface="virtual", channel=channel)
+    drive.start()                     # boot-up messages, before the loop's thread touches the node
     thread = threading.Thread(target=loop.run, daemon=True)
     thread.start()
-    drive.start()
     time.sleep(0.05)
     try:
         yield network, drive

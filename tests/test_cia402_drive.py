@@ -549,3 +549,14 @@ def test_ft_node_sends_forces_and_moments_and_tares() -> None:
     reading = b.drive.ft.reading
     b.drive.ft.update(reading[:3], reading[3:])  # type: ignore[arg-type]
     assert all(b.drive.ft.od.get(0x2100, s) == 0 for s in (1, 2, 3))
+
+
+def test_drive_profile_in_the_config() -> None:
+    from tdc_hil.config.schema import Loader
+    from tdc_hil.errors import ConfigError
+
+    assert DriveConfig().profile == "tdc"              # nothing existing changes
+    cfg = Loader("t.yaml").load(DrivePlantFile, {"drive": {"profile": "cia402"}})
+    assert cfg.drive.profile == "cia402"
+    with pytest.raises(ConfigError, match="drive.profile"):
+        Loader("t.yaml").load(DrivePlantFile, {"drive": {"profile": "ethercat"}})
