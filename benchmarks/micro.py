@@ -23,11 +23,14 @@ def _per_call_us(fn, n: int, repeat: int = 5) -> dict[str, float]:  # type: igno
     return {"best": round(best * 1e6, 3), "mean": round(total / repeat * 1e6, 3)}
 
 
+# the laws the section 4 file has no settings for, and the file that has them
+OTHER_EXPERIMENT = {"ifbic": "paper_s3", "lugre": "lugre_arm"}
+
+
 def law_steps(experiment: str, n: int) -> dict[str, Any]:
     out = {}
     for name in LAWS:
-        exp = load_experiment(experiment, [], (name,)) if name != "ifbic" else load_experiment(
-            experiment.replace("paper_s4", "paper_s3"), [], (name,))
+        exp = load_experiment(experiment.replace("paper_s4", OTHER_EXPERIMENT.get(name, "paper_s4")), [], (name,))
         law = make_law(name, exp)
         samples = [Measurement(k * 1e-3, 0.1 * math.sin(k * 1e-3 * 6.0), 0.0) for k in range(n)]
 

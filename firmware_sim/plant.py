@@ -10,6 +10,26 @@ velocity is updated first and the position with the new velocity, which keeps a 
 pendulum's energy bounded (no drift) and is stable against the stiff wall (h * sqrt(K_e/I) = 0.011
 at 10 kHz).
 
+``F`` is Karnopp's model (the default, inline below) or the LuGre model (``plant.friction: lugre``,
+its bristle deflection z the plant's one extra state, advanced exactly over each substep; see
+:class:`firmware_sim.friction.LuGre`). Two optional terms of the chapter's future work 2, off by
+default, take a path of their own so that the chapter's loop runs as it always did:
+
+* ``actuator_saturation``: the torque the motor produces is clamped to +-limit. The drive's
+  ``torque_limit`` is the drive's own clamp, flagged SATURATED in its replies; this one is the
+  machine's, and nothing tells the controller, so a TDE law's tau(t-L) is the command, not what
+  acted (the error TDE makes under saturation).
+* ``backlash``: the gear's play. The motor (``motor_inertia``, with the actuator torque) drives the
+  link (the rest of ``inertia``, with gravity, the spring, friction, wall and push) through a mesh
+  that only touches outside a dead band of total width 2b: on each flank a stiff, damped contact
+  ``K_g (|th_m - th| - b) + B_g d/dt(th_m - th)`` that, like the wall, pushes and never pulls. On a
+  reversal the motor crosses the band before the link follows: lost motion 2b (plus the mesh's
+  compliance, load / K_g per flank). A contact, not a kinematic dead band, because the link has
+  its own loads and inertia (a loaded link falls through the play, a frictional one stays); a
+  mesh, not an impact law, so the step is the same semi-implicit Euler. The encoder reads the
+  link; friction acts on the link (on a real joint part of it sits on the motor side). The mesh is
+  checked for stability at the substep when the plant config is read.
+
 The plant is pure: it knows nothing of buses or clocks; :meth:`advance` is told how long to run.
 """
 
@@ -20,7 +40,7 @@ from typing import Any
 
 from tdc_hil.config.experiment import PlantConfig, PushConfig
 
-from .friction import Friction
+from .friction import Friction, LuGre
 
 
 def push_force(push: PushConfig | None, t: float) -> float:
@@ -78,6 +98,10 @@ class FrictionArm(SubsteppedPlant):
     def __init__(self, cfg: PlantConfig) -> None:
         self.cfg = cfg
         self.friction = Friction(cfg.viscous, cfg.coulomb, cfg.breakaway, cfg.stribeck_velocity)
+        self.lugre = (LuGre(cfg.lugre.sigma0, cfg.lugre.sigma1, cfg.viscous, cfg.coulomb, cfg.breakaway,
+                            cfg.stribeck_velocity) if cfg.friction == "lugre" else None)
+        # anything but the chapter's plant leaves the inline Karnopp loop on one test per advance
+        self.options = self.lugre is not None or cfg.actuator_saturation is not None or cfg.backlash is not None
         self.mgl = cfg.mass * cfg.gravity * cfg.length
         self.substep = 1.0 / cfg.substep_hz
         self.reset()
@@ -91,6 +115,10 @@ class FrictionArm(SubsteppedPlant):
         self.env_torque = 0.0
         self.ext_torque = 0.0
         self.stuck = False
+        self.bristle = 0.0                  # LuGre: the bristles' deflection z, rad
+        self.motor_position = self.position  # backlash: the motor side, centred in the play
+        self.motor_velocity = self.velocity
+        self.mesh_torque = 0.0               # backlash: what the gear passes from motor to link
 
     # -- torques other than the actuator's -------------------------------------------------
     def wall_torque(self, position: float, velocity: float) -> float:
@@ -115,12 +143,23 @@ class FrictionArm(SubsteppedPlant):
     # -- integration ---------------------------------------------------------------------------
     def _braked(self) -> None:
         self.velocity = 0.0
+        self.motor_velocity = 0.0
         self.acceleration = 0.0
         self.env_torque = self.wall_torque(self.position, 0.0)
         self.ext_torque = push_force(self.cfg.push, self.time) * self.cfg.length
 
     def _integrate(self, torque: float, n: int, h: float) -> None:
         """n substeps of h seconds with ``torque`` (Nm) held: symplectic Euler, Karnopp stiction."""
+        if self.options:
+            limit = self.cfg.actuator_saturation
+            if limit is not None:
+                torque = min(max(torque, -limit), limit)
+            if self.cfg.backlash is not None:
+                self._integrate_backlash(torque, n, h)
+                return
+            if self.lugre is not None:
+                self._integrate_lugre(torque, n, h)
+                return
         c = self.cfg
         f = self.friction
         inertia, mgl, spring, length, push = c.inertia, self.mgl, c.spring, c.length, c.push
@@ -161,6 +200,95 @@ class FrictionArm(SubsteppedPlant):
             t += h
         self.stuck = stuck
         self.position, self.velocity, self.time = th, thd, t
+        self.acceleration, self.friction_torque = acc, fric
+        self.env_torque = self.wall_torque(th, thd)
+        self.ext_torque = push_force(push, t) * length if push is not None else 0.0
+
+    def _integrate_lugre(self, torque: float, n: int, h: float) -> None:
+        """n substeps with LuGre friction: z exactly over each substep at the substep's starting velocity,
+        then symplectic Euler (the arithmetic of :meth:`firmware_sim.friction.LuGre.step`, inline)."""
+        c = self.cfg
+        lugre = self.lugre
+        assert lugre is not None
+        inertia, mgl, spring, length, push = c.inertia, self.mgl, c.spring, c.length, c.push
+        s0, s1, s2, fc, vs = lugre.sigma0, lugre.sigma1, lugre.sigma2, lugre.coulomb, lugre.stribeck_velocity
+        bump, s0h = lugre.stiction - lugre.coulomb, s0 * h
+        wall = c.wall
+        wall_at = wall.position if wall is not None else math.inf
+        sin, exp = math.sin, math.exp
+        th, thd, t, z = self.position, self.velocity, self.time, self.bristle
+        acc = fric = 0.0
+        for _ in range(n):
+            env = self.wall_torque(th, thd) if th > wall_at else 0.0
+            ext = push_force(push, t) * length if push is not None else 0.0
+            net = torque - mgl * sin(th) - spring * th + env + ext
+            if thd != 0.0:
+                if vs > 0.0:
+                    r = thd / vs
+                    g = fc + bump * exp(-(r * r))
+                else:
+                    g = fc
+                if thd > 0.0:
+                    target = g / s0
+                    new_z = target + (z - target) * exp(-thd * s0h / g)
+                else:
+                    target = -g / s0
+                    new_z = target + (z - target) * exp(thd * s0h / g)
+            else:
+                new_z = z
+            fric = s0 * new_z + s1 * (new_z - z) / h + s2 * thd
+            z = new_z
+            acc = (net - fric) / inertia
+            thd = thd + h * acc
+            th += h * thd
+            t += h
+        self.position, self.velocity, self.time, self.bristle = th, thd, t, z
+        self.acceleration, self.friction_torque = acc, fric
+        self.env_torque = self.wall_torque(th, thd)
+        self.ext_torque = push_force(push, t) * length if push is not None else 0.0
+
+    def _integrate_backlash(self, torque: float, n: int, h: float) -> None:
+        """n substeps of the motor and the link coupled through the play (see the module docstring):
+        the mesh torque from the substep's start, then each side by symplectic Euler, the link under
+        its friction model (one call per substep: this path is not the chapter's hot loop)."""
+        c = self.cfg
+        play = c.backlash
+        assert play is not None
+        motor = play.motor_inertia
+        link = c.inertia - motor
+        half, stiffness, damping = 0.5 * play.width, play.stiffness, play.damping
+        mgl, spring, length, push = self.mgl, c.spring, c.length, c.push
+        lugre, karnopp = self.lugre, self.friction
+        wall = c.wall
+        wall_at = wall.position if wall is not None else math.inf
+        th, thd, t, z = self.position, self.velocity, self.time, self.bristle
+        thm, thdm = self.motor_position, self.motor_velocity
+        acc = fric = mesh = 0.0
+        stuck = self.stuck
+        for _ in range(n):
+            gap = thm - th
+            if gap > half:
+                mesh = max(stiffness * (gap - half) + damping * (thdm - thd), 0.0)
+            elif gap < -half:
+                mesh = min(stiffness * (gap + half) + damping * (thdm - thd), 0.0)
+            else:
+                mesh = 0.0
+            env = self.wall_torque(th, thd) if th > wall_at else 0.0
+            ext = push_force(push, t) * length if push is not None else 0.0
+            net = mesh - mgl * math.sin(th) - spring * th + env + ext
+            if lugre is not None:
+                z, new, fric = lugre.step(z, thd, net, link, h)
+                acc = (new - thd) / h
+                stuck = False
+            else:
+                new, fric, acc, stuck = karnopp.step(thd, net, link, h)
+            thd = new
+            th += h * thd
+            thdm += h * (torque - mesh) / motor
+            thm += h * thdm
+            t += h
+        self.position, self.velocity, self.time, self.bristle, self.stuck = th, thd, t, z, stuck
+        self.motor_position, self.motor_velocity, self.mesh_torque = thm, thdm, mesh
         self.acceleration, self.friction_torque = acc, fric
         self.env_torque = self.wall_torque(th, thd)
         self.ext_torque = push_force(push, t) * length if push is not None else 0.0

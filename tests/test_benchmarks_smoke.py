@@ -17,7 +17,7 @@ def test_quick_benchmark_runs_and_has_the_keys(tmp_path: Path) -> None:
     assert proc.returncode == 0, proc.stderr[-2000:]
     r = json.loads(out.read_text())
     assert {"machine", "floor_deadline_loop", "micro", "transports", "targets"} <= set(r)
-    assert set(r["micro"]["step_us"]) == {"pid", "afc", "ifbic", "tdcivf"}
+    assert set(r["micro"]["step_us"]) == {"pid", "afc", "ifbic", "tdcivf", "lugre"}
     assert all(v["best"] > 0 for v in r["micro"]["step_us"].values())
     assert {"loop_us_per_tick", "writer_us_per_tick", "bytes_per_tick"} <= set(r["micro"]["logging"])
     assert r["micro"]["embedded_link_us"]["best"] > 0

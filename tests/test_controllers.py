@@ -8,7 +8,7 @@ from pathlib import Path
 
 import pytest
 
-from tdc_hil.config.experiment import AfcConfig, IfbicConfig, PidConfig, TdcivfConfig
+from tdc_hil.config.experiment import AfcConfig, IfbicConfig, LugreCompensatorConfig, PidConfig, TdcivfConfig
 from tdc_hil.laws import LAWS, Afc, BackwardDifference, Ifbic, Measurement, Pid, Tdcivf
 from tdc_hil.laws.trajectories import Eq33, Hold
 
@@ -110,7 +110,7 @@ def test_clamp_and_nan() -> None:
 @pytest.mark.parametrize("name", sorted(LAWS))
 def test_reset_returns_to_the_first_step(name: str) -> None:
     cfgs = {"pid": PidConfig(), "afc": AfcConfig(), "ifbic": IfbicConfig(omega_d=10, zeta=1),
-            "tdcivf": TdcivfConfig(omega_d=10, zeta=1)}
+            "tdcivf": TdcivfConfig(omega_d=10, zeta=1), "lugre": LugreCompensatorConfig()}
     law = LAWS[name](cfgs[name], L, Eq33(0.15, 5.0), 250.0)  # type: ignore[call-arg]
     first = [law.step(Measurement(k * L, 1e-4 * k)) for k in range(50)]
     law.reset()

@@ -24,6 +24,7 @@ from tdc_hil.config.experiment import (
     HoldTrajectory,
     IfbicConfig,
     JointsTrajectory,
+    LugreCompensatorConfig,
     PidConfig,
     Planar2Config,
     QuinticTrajectory,
@@ -42,6 +43,7 @@ CFGS: dict[str, Any] = {
     "afc": AfcConfig(eta=0.01, alpha=0.7, degree=2),
     "ifbic": IfbicConfig(mbar=0.1, omega_d=10.0, zeta=1.0),
     "tdcivf": TdcivfConfig(mbar=0.1, gamma=50.0, md=2.0, bd=20.0, kd=100.0),
+    "lugre": LugreCompensatorConfig(observer_gain=2.0, feedforward_inertia=0.5),
 }
 
 
@@ -111,6 +113,12 @@ def test_per_joint_gains_act_per_joint(name: str) -> None:
         "tdcivf": (TdcivfConfig(mbar=(0.1, 0.05), gamma=(50.0, 20.0), md=(1.0, 2.0), bd=(20.0, 5.0), kd=(100.0, 30.0)),
                    [TdcivfConfig(mbar=0.1, gamma=50.0, md=1.0, bd=20.0, kd=100.0),
                     TdcivfConfig(mbar=0.05, gamma=20.0, md=2.0, bd=5.0, kd=30.0)]),
+        "lugre": (LugreCompensatorConfig(sigma0=(1e5, 2e4), coulomb=(20.0, 5.0), stiction=(30.0, 5.0),
+                                         stribeck_velocity=(0.02, 0.0), observer_gain=(0.05, 1.0)),
+                  [LugreCompensatorConfig(sigma0=1e5, coulomb=20.0, stiction=30.0, stribeck_velocity=0.02,
+                                          observer_gain=0.05),
+                   LugreCompensatorConfig(sigma0=2e4, coulomb=5.0, stiction=5.0, stribeck_velocity=0.0,
+                                          observer_gain=1.0)]),
     }
     cfg2, cfg1 = per[name]
     traj = Joints([Eq33(0.15, 5.0), Eq33(0.15, 5.0)])
@@ -188,6 +196,7 @@ RECORDED = {
     "afc": ("-0x1.4000000000000p+5", "8f95f4a3876e41c30e3807808f251d2a"),
     "ifbic": ("0x1.0b148b96087fdp+5", "950e692cb708275e9aeddb8f5d05f980"),
     "tdcivf": ("0x1.4000000000000p+5", "f0e34a278b9d84d91d3135c0be0ea79c"),
+    "lugre": ("0x1.4000000000000p+5", "e78c75ee1cfae345c53d4ff90da3defe"),   # recorded when the law was added
 }
 
 

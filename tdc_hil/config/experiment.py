@@ -15,7 +15,7 @@ from typing import Any, Literal
 from tdc_hil.config.schema import to_plain
 from tdc_hil.errors import ConfigError
 
-JOINT_CONTROLLERS = ("pid", "afc", "ifbic", "tdcivf")
+JOINT_CONTROLLERS = ("pid", "afc", "ifbic", "tdcivf", "lugre")
 CARTESIAN_CONTROLLERS = ("cartesian_ifbic", "cartesian_tdcivf")
 CONTROLLER_NAMES = JOINT_CONTROLLERS + CARTESIAN_CONTROLLERS
 
@@ -53,9 +53,52 @@ class PushConfig:
     frequency: float = field(default=1.0, metadata=_m("", "Hz", gt=0))
 
 
+def explicit_oscillator_stable(h: float, stiffness: float, damping: float, inertia: float) -> bool:
+    """Whether ``inertia x'' = -stiffness x - damping x'`` stepped by semi-implicit Euler at ``h`` (the
+    force explicit in both terms) decays: Jury's test on its 2x2 step matrix,
+    ``h^2 stiffness + 2 h damping < 4 inertia``. The plant's LuGre bristles and backlash mesh are
+    checked with it when the configuration is read, so an unstable substep is a config error, not a
+    diverging run."""
+    return h * h * stiffness + 2.0 * h * damping < 4.0 * inertia
+
+
+@dataclass(frozen=True)
+class LugreConfig:
+    """The bristles of the LuGre model (Canudas de Wit, Olsson, Astrom, Lischinsky 1995) for
+    ``plant.friction: lugre``; the rest of the model is the plant's own friction:
+    sigma_2 = ``viscous``, F_c = ``coulomb``, F_s = ``stiction`` (null: F_c), v_s = ``stribeck_velocity``
+    (0: no Stribeck curve). See :mod:`firmware_sim.friction` for the model and how the defaults
+    were carried over from the paper's Table I."""
+
+    sigma0: float = field(default=1.0e5, metadata=_m("bristle stiffness sigma_0", "Nm/rad", gt=0))
+    sigma1: float = field(default=316.22776601683796,
+                          metadata=_m("bristle damping sigma_1 (default sqrt(sigma_0 I): Table I's ratio)",
+                                      "Nms/rad", ge=0))
+
+
+@dataclass(frozen=True)
+class BacklashConfig:
+    """Gear play between motor and link (the chapter's future work 2): the motor (``motor_inertia``
+    of ``plant.inertia``; the link keeps the rest) drives the link through a mesh that only touches
+    outside a dead band of total ``width`` = 2b, as a stiff, damped, unilateral contact on each
+    flank. The encoder reads the link. See :class:`firmware_sim.plant.FrictionArm`."""
+
+    width: float = field(default=0.002, metadata=_m("total play 2b: the motor's lost motion on a reversal", "rad",
+                                                    gt=0))
+    motor_inertia: float = field(default=0.1, metadata=_m("the motor side's share of plant.inertia", "kg m^2", gt=0))
+    stiffness: float = field(default=1.0e5, metadata=_m("mesh stiffness in contact", "Nm/rad", gt=0))
+    damping: float = field(default=20.0, metadata=_m("mesh damping in contact (never pulls)", "Nms/rad", ge=0))
+
+
 @dataclass(frozen=True)
 class PlantConfig:
-    """One rigid link with gravity, a disturbance spring, friction, a wall and a push (eqs. 26-30)."""
+    """One rigid link with gravity, a disturbance spring, friction, a wall and a push (eqs. 26-30).
+
+    ``friction``: ``karnopp`` (viscous, Coulomb, Karnopp stiction, optional Stribeck: the chapter's
+    model and the default) or ``lugre`` (the LuGre model with the bristles of ``lugre``).
+    Optional terms of the chapter's future work 2, off by default: ``actuator_saturation`` (the
+    motor cannot produce more, whatever the drive commands) and ``backlash``.
+    """
 
     kind: Literal["link"] = "link"
     inertia: float = field(default=1.0, metadata=_m("I, total inertia about the joint", "kg m^2", gt=0))
@@ -76,10 +119,31 @@ class PlantConfig:
     substep_hz: float = field(default=10000.0, metadata=_m("internal integration rate", "Hz", gt=0))
     wall: WallConfig | None = None
     push: PushConfig | None = None
+    friction: Literal["karnopp", "lugre"] = "karnopp"
+    lugre: LugreConfig = LugreConfig()
+    actuator_saturation: float | None = field(
+        default=None, metadata=_m("the motor's torque limit |tau| <= this, silent (null: none; the drive's "
+                                  "torque_limit is the drive's own, flagged clamp)", "Nm", gt=0))
+    backlash: BacklashConfig | None = None
 
     def __post_init__(self) -> None:
         if self.stiction is not None and self.stiction < self.coulomb:
             raise ValueError(f"stiction ({self.stiction}) must be >= coulomb ({self.coulomb})")
+        h = 1.0 / self.substep_hz
+        link = self.inertia
+        if self.backlash is not None:
+            b = self.backlash
+            if not b.motor_inertia < self.inertia:
+                raise ValueError(f"backlash.motor_inertia ({b.motor_inertia}) must be < inertia ({self.inertia})")
+            link = self.inertia - b.motor_inertia
+            reduced = b.motor_inertia * link / self.inertia
+            if not explicit_oscillator_stable(h, b.stiffness, b.damping, reduced):
+                raise ValueError(f"backlash: the mesh (stiffness {b.stiffness}, damping {b.damping}) is unstable at "
+                                 f"substep_hz {self.substep_hz}; raise substep_hz")
+        if self.friction == "lugre" and not explicit_oscillator_stable(
+                h, self.lugre.sigma0, self.lugre.sigma1 + self.viscous, link):
+            raise ValueError(f"lugre: the bristles (sigma0 {self.lugre.sigma0}, sigma1 {self.lugre.sigma1}) on "
+                             f"{link} kg m^2 are unstable at substep_hz {self.substep_hz}; raise substep_hz")
 
     @property
     def breakaway(self) -> float:
@@ -276,6 +340,41 @@ class AfcConfig(PidConfig):
 
 
 @dataclass(frozen=True)
+class LugreCompensatorConfig(PidConfig):
+    """PID (eq. 38) plus the LuGre observer-based friction compensation of Canudas de Wit et al. (1995).
+
+    The model's parameters are the controller's own (defaults: those of
+    ``configs/experiments/lugre_arm.yaml``'s plant); ``model_scale`` multiplies all six, so
+    ``model_scale: 1.3`` is every parameter 30 % high (one sweep parameter for the model error).
+    """
+
+    sigma0: PerJoint = field(default=1.0e5, metadata=_m("model bristle stiffness sigma_0", "Nm/rad", gt=0))
+    sigma1: PerJoint = field(default=316.22776601683796, metadata=_m("model bristle damping sigma_1", "Nms/rad",
+                                                                      ge=0))
+    sigma2: PerJoint = field(default=10.0, metadata=_m("model viscous friction sigma_2", "Nms/rad", ge=0))
+    coulomb: PerJoint = field(default=20.0, metadata=_m("model Coulomb level F_c", "Nm", ge=0))
+    stiction: PerJoint = field(default=30.0, metadata=_m("model break-away level F_s", "Nm", ge=0))
+    stribeck_velocity: PerJoint = field(default=0.02, metadata=_m("model Stribeck velocity v_s (0: none)", "rad/s",
+                                                                  ge=0))
+    model_scale: float = field(default=1.0, metadata=_m("every model parameter times this (1.3: all +30 %)", "",
+                                                        gt=0))
+    observer_gain: PerJoint = field(default=0.05, metadata=_m("k of the observer's -k e correction", "1/s", ge=0))
+    feedforward_inertia: PerJoint = field(
+        default=0.0, metadata=_m("I_hat of an I_hat thdd_d feedforward (0: none, PID and friction compensation "
+                                 "only, as AFC)", "kg m^2", ge=0))
+
+    def __post_init__(self) -> None:
+        fs = self.stiction if isinstance(self.stiction, tuple) else (self.stiction,)
+        fc = self.coulomb if isinstance(self.coulomb, tuple) else (self.coulomb,)
+        if len(fs) == 1:
+            fs = fs * len(fc)
+        if len(fc) == 1:
+            fc = fc * len(fs)
+        if any(s < c for s, c in zip(fs, fc)):
+            raise ValueError(f"stiction ({self.stiction}) must be >= coulomb ({self.coulomb})")
+
+
+@dataclass(frozen=True)
 class ImpedanceConfig:
     """Target impedance (eq. 9): either ``md``, ``bd``, ``kd`` or ``omega_d`` and ``zeta`` (eq. 43, Md = 1)."""
 
@@ -351,6 +450,7 @@ class ControllersConfig:
     afc: AfcConfig | None = None
     ifbic: IfbicConfig | None = None
     tdcivf: TdcivfConfig | None = None
+    lugre: LugreCompensatorConfig | None = None
     cartesian_ifbic: CartesianIfbicConfig | None = None
     cartesian_tdcivf: CartesianTdcivfConfig | None = None
 

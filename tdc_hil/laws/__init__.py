@@ -1,5 +1,6 @@
 """The control laws of the chapter, as pure objects: PID, AFC, IFBIC and TDCIVF in joint space
-(any number of joints; the single joint is n = 1), and Cartesian IFBIC/TDCIVF for the planar arm."""
+(any number of joints; the single joint is n = 1), and Cartesian IFBIC/TDCIVF for the planar arm;
+and, for the chapter's future work 3, the LuGre model-based friction compensator."""
 
 from __future__ import annotations
 
@@ -8,11 +9,13 @@ from tdc_hil.errors import ConfigError
 from tdc_hil.laws.afc import Afc
 from tdc_hil.laws.base import BackwardDifference, ControlLaw, Measurement, flat_names, per_joint
 from tdc_hil.laws.cartesian import CartesianIfbic, CartesianTdcivf
+from tdc_hil.laws.lugre import LugreCompensator
 from tdc_hil.laws.pid import Pid
 from tdc_hil.laws.tdc import Ifbic, Tdcivf, impedance_gains
 from tdc_hil.laws.trajectories import Circle, Joints, Trajectory, make_trajectory
 
-LAWS: dict[str, type[ControlLaw]] = {"pid": Pid, "afc": Afc, "ifbic": Ifbic, "tdcivf": Tdcivf}
+LAWS: dict[str, type[ControlLaw]] = {"pid": Pid, "afc": Afc, "ifbic": Ifbic, "tdcivf": Tdcivf,
+                                     "lugre": LugreCompensator}
 """The joint-space laws (config.JOINT_CONTROLLERS)."""
 CARTESIAN_LAWS: dict[str, type[ControlLaw]] = {"cartesian_ifbic": CartesianIfbic, "cartesian_tdcivf": CartesianTdcivf}
 """The Cartesian laws (config.CARTESIAN_CONTROLLERS)."""
@@ -62,4 +65,4 @@ def make_law(name: str, exp: Experiment) -> ControlLaw:
 
 
 __all__ = ["ALL_LAWS", "CARTESIAN_LAWS", "LAWS", "Afc", "BackwardDifference", "CartesianIfbic", "CartesianTdcivf", "ControlLaw", "Ifbic",
-           "Measurement", "Pid", "Tdcivf", "flat_names", "impedance_gains", "make_law", "per_joint"]
+           "LugreCompensator", "Measurement", "Pid", "Tdcivf", "flat_names", "impedance_gains", "make_law", "per_joint"]
