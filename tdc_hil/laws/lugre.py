@@ -108,13 +108,13 @@ class LugreCompensator(Pid):
         u_pid = self.pid_torque()
         self.pid_output = u_pid
         if self.joints == 1:
-            z, z_rate, estimate = self.observe(0, self.velocity, self.error)
+            self.bristle_estimate, self.bristle_rate, self.friction_estimate = self.observe(
+                0, self.velocity, self.error)
         else:
             rows = [self.observe(j, v, e) for j, (v, e) in
                     enumerate(zip(np.asarray(self.velocity).tolist(), np.asarray(self.error).tolist()))]
-            z, z_rate, estimate = (np.array(col) for col in zip(*rows))
-        self.bristle_estimate, self.bristle_rate, self.friction_estimate = z, z_rate, estimate
-        return self.feedforward_inertia * self.desired[2] + u_pid + estimate
+            self.bristle_estimate, self.bristle_rate, self.friction_estimate = (np.array(col) for col in zip(*rows))
+        return self.feedforward_inertia * self.desired[2] + u_pid + self.friction_estimate
 
     def terms(self) -> tuple[Any, ...]:
         if self.joints == 1:
