@@ -110,6 +110,11 @@ class LuGre:
     stiction: float            # F_s >= F_c, Nm
     stribeck_velocity: float   # v_s, rad/s (0: no Stribeck curve)
 
+    def __post_init__(self) -> None:
+        if not (self.sigma0 > 0.0 and self.coulomb > 0.0 and self.stiction >= self.coulomb):
+            raise ValueError(f"LuGre needs sigma0 > 0, F_c > 0 and F_s >= F_c (got {self.sigma0}, {self.coulomb}, "
+                             f"{self.stiction})")
+
     def level(self, velocity: float) -> float:
         """g(v), the Stribeck parametrisation: the torque the bristles hold when sliding at v."""
         vs = self.stribeck_velocity

@@ -108,6 +108,10 @@ def test_the_explicit_part_is_checked_for_stability_when_the_config_is_read() ->
         assert (abs(z) < 1e-8) is decays
     with pytest.raises(ConfigError, match="unstable at substep_hz 10000"):
         experiment_from_dict({"plant": {"friction": "lugre", "inertia": 0.01}}, "test.yaml")
+    with pytest.raises(ConfigError, match="coulomb .* must be > 0"):   # g(v) = 0: infinitely stiff bristles
+        experiment_from_dict({"plant": {"friction": "lugre", "coulomb": 0}}, "test.yaml")
+    with pytest.raises(ValueError, match="F_c > 0"):
+        LuGre(1e5, 316.0, 10.0, 0.0, 30.0, 0.02)
     experiment_from_dict({"plant": {"friction": "lugre", "substep_hz": 1000}}, "test.yaml")
 
 

@@ -140,6 +140,9 @@ class PlantConfig:
             if not explicit_oscillator_stable(h, b.stiffness, b.damping, reduced):
                 raise ValueError(f"backlash: the mesh (stiffness {b.stiffness}, damping {b.damping}) is unstable at "
                                  f"substep_hz {self.substep_hz}; raise substep_hz")
+        if self.friction == "lugre" and not self.coulomb > 0.0:
+            raise ValueError(f"lugre: coulomb ({self.coulomb}) must be > 0: g(v) >= F_c is the level the bristles "
+                             "slide at, and F_c = 0 would make them infinitely stiff")
         if self.friction == "lugre" and not explicit_oscillator_stable(
                 h, self.lugre.sigma0, self.lugre.sigma1 + self.viscous, link):
             raise ValueError(f"lugre: the bristles (sigma0 {self.lugre.sigma0}, sigma1 {self.lugre.sigma1}) on "
@@ -352,16 +355,19 @@ class LugreCompensatorConfig(PidConfig):
     sigma1: PerJoint = field(default=316.22776601683796, metadata=_m("model bristle damping sigma_1", "Nms/rad",
                                                                       ge=0))
     sigma2: PerJoint = field(default=10.0, metadata=_m("model viscous friction sigma_2", "Nms/rad", ge=0))
-    coulomb: PerJoint = field(default=20.0, metadata=_m("model Coulomb level F_c", "Nm", ge=0))
+    coulomb: PerJoint = field(default=20.0, metadata=_m("model Coulomb level F_c", "Nm", gt=0))
     stiction: PerJoint = field(default=30.0, metadata=_m("model break-away level F_s", "Nm", ge=0))
     stribeck_velocity: PerJoint = field(default=0.02, metadata=_m("model Stribeck velocity v_s (0: none)", "rad/s",
                                                                   ge=0))
     model_scale: float = field(default=1.0, metadata=_m("every model parameter times this (1.3: all +30 %)", "",
                                                         gt=0))
-    observer_gain: PerJoint = field(default=0.05, metadata=_m("k of the observer's -k e correction", "1/s", ge=0))
+    observer_gain: PerJoint = field(
+        default=0.05, metadata=_m("k of the observer's -k e correction (0.05: sigma0 k = 5000 Nm/(rad s), the "
+                                  "default PID's own K / T_I)", "1/s", ge=0))
     feedforward_inertia: PerJoint = field(
-        default=0.0, metadata=_m("I_hat of an I_hat thdd_d feedforward (0: none, PID and friction compensation "
-                                 "only, as AFC)", "kg m^2", ge=0))
+        default=0.0, metadata=_m("I_hat of an I_hat thdd_d feedforward (0: none: PID and friction compensation "
+                                 "only, as AFC; on the chapter's arm inertia alone makes it worse, gravity and "
+                                 "the spring oppose the inertia at Table 1's pace)", "kg m^2", ge=0))
 
     def __post_init__(self) -> None:
         fs = self.stiction if isinstance(self.stiction, tuple) else (self.stiction,)

@@ -12,6 +12,17 @@ makes the observer error z - z_hat bounded and e -> 0 when ``(sigma1 p + sigma0)
 is strictly positive real: the map from k e to the observer error is passive (its own term
 -sigma0 |v| / g(v) (z - z_hat) dissipates), and the loop closes it with that transfer function.
 With k = 0 the observer is the friction model run open loop on the measured velocity.
+
+On the bench H is the chapter's PID, eq. (38), with section 4's gains (K = 1000, T_D = 0.05,
+T_I = 0.2), so that the comparison with PID and AFC is about the friction compensation alone. With
+the arm's model (sigma0 = 1e5, sigma1 = 316, I = 1) that H does not satisfy the condition
+(Re of the transfer function dips to -14 near 52 rad/s; a PD would need K T_D >= sigma0 I / sigma1
+= 316): the paper's guarantee does not cover these runs, which are stable nonetheless. The
+observer gain k defaults to 0.05 1/s: sigma0 k = 5000 Nm/(rad s) is the PID's own integral gain
+K / T_I, so the observer's correction adds no more feedback than the PID has. Larger k makes the
+correction a high-gain loop of its own (sigma0 k of integral, sigma1 k of proportional action):
+the tracking error falls with it (``tdc-hil run -e configs/experiments/lugre_arm.yaml -c lugre
+--set controllers.lugre.observer_gain=20``), but that is feedback gain, not friction modelling.
 """
 
 from __future__ import annotations
