@@ -381,6 +381,24 @@ def test_backlash_shows_as_lost_motion_of_its_width_on_every_reversal() -> None:
     assert width <= lost <= width + 2.05 * friction / stiffness, lost
 
 
+def test_backlash_without_play_and_with_a_stiff_mesh_is_the_rigid_arm() -> None:
+    """The chapter's arm (gravity, spring, Karnopp friction) under a torque that makes it stick and slip
+    both ways: with a vanishing play and a stiff mesh (1e6 Nm/rad, 100 kHz substeps) the two-inertia
+    path follows the rigid arm's 0.27 rad of motion to within 20 microradians (5 measured)."""
+    stiff = BacklashConfig(width=1e-9, motor_inertia=0.1, stiffness=1e6, damping=60.0)
+    split = FrictionArm(PlantConfig(backlash=stiff, substep_hz=100000.0))
+    rigid = FrictionArm(PlantConfig(substep_hz=100000.0))
+    worst, stuck, reach = 0.0, 0, 0.0
+    for k in range(1500):
+        torque = 45.0 * math.sin(2 * math.pi * k / 750.0)
+        split.advance(torque, 1e-3)
+        rigid.advance(torque, 1e-3)
+        worst = max(worst, abs(split.position - rigid.position))
+        stuck += rigid.stuck
+        reach = max(reach, abs(rigid.position))
+    assert reach > 0.2 and stuck > 100 and worst < 2e-5, (reach, stuck, worst)
+
+
 def test_backlash_with_lugre_friction_and_checks() -> None:
     """The two options together: the link under LuGre friction behind the play; and the config refuses
     a motor inertia that leaves no link, or a mesh too stiff for the substep."""
