@@ -26,7 +26,7 @@ from tdc_hil.study.naming import law_label
 
 LINE_STYLES = ("-", "--", "-.", ":")
 # the chapter's Fig. 12: dotted PID, dashed PID with AFC, solid TDCIVF
-LAW_STYLES = {"pid": ":", "afc": "--", "ifbic": "-.", "tdcivf": "-"}
+LAW_STYLES: dict[str, Any] = {"pid": ":", "afc": "--", "ifbic": "-.", "tdcivf": "-", "lugre": (0, (5, 1, 1, 1))}
 DPI = 110
 
 
@@ -124,7 +124,7 @@ def trajectory_figure(cases: Sequence[Any], title: str) -> Figure:
         label = "desired" if len(experiments) == 1 else f"desired ({name})"
         ax_pos.plot(_col(first, "t"), _col(first, "theta_d"), color="black", linewidth=1.6, alpha=0.5, label=label,
                     zorder=1)
-    used: set[str] = set()
+    used: set[Any] = set()
     for i, c in enumerate(cases):
         style = LAW_STYLES.get(c.controller, LINE_STYLES[i % len(LINE_STYLES)])
         if style in used:  # the same law twice: still told apart

@@ -42,7 +42,7 @@ def case_name(parameter: str | None, value: Any, controller: str, index: int = 0
 
 
 def law_label(name: str) -> str:
-    return {"pid": "PID", "afc": "PID + AFC", "ifbic": "IFBIC", "tdcivf": "TDCIVF", "cartesian_ifbic": "Cartesian IFBIC",
+    return {"pid": "PID", "afc": "PID + AFC", "ifbic": "IFBIC", "tdcivf": "TDCIVF", "lugre": "PID + LuGre", "cartesian_ifbic": "Cartesian IFBIC",
             "cartesian_tdcivf": "Cartesian TDCIVF"}.get(name, name)
 
 def value_label(parameter: str | None, value: Any, controller: str) -> str:
