@@ -104,7 +104,7 @@ def logging_ab(bus: str | None, pairs: int, seconds: float, out: str) -> dict[st
             p99[side].append(run["timing"]["lateness_us"]["p99"])
     med = {side: sorted(v)[len(v) // 2] for side, v in p99.items()}
     return {"pairs": pairs, "seconds": seconds, "lateness_p99_us": p99, "median_p99_us": med,
-            "ratio_on_over_off": round(med["on"] / med["off"], 3) if med["off"] else None}
+            "ratio_on_over_off": float(f"{med['on'] / med['off']:.4g}") if med["off"] else None}
 
 
 def lockstep(bus: str | None, seconds: float, repeats: int = 3) -> dict[str, Any]:

@@ -36,7 +36,8 @@ def test_quick_benchmark_runs_and_has_the_keys(tmp_path: Path) -> None:
     assert r["transports"]["udp_multicast"]["product"]["tdcivf"]["log_on"]["timing"]["cpu_us_per_tick"]["drive"] > 0
     ab = r["transports"]["udp_multicast"]["logging_ab"]                 # logging on/off, interleaved
     assert len(ab["lateness_p99_us"]["on"]) == len(ab["lateness_p99_us"]["off"]) == ab["pairs"] >= 1
-    assert ab["ratio_on_over_off"] > 0
+    # measured and sane: a quiet second can have a p99 that rounds to 0.0 us, so no lower bound above 0
+    assert ab["ratio_on_over_off"] is None or ab["ratio_on_over_off"] >= 0
     assert any(row["target"].startswith("logging on/off") for row in r["targets"])
     assert "socketcan" in r["transports"]
     assert len(r["targets"]) >= 9 and all("met" in t for t in r["targets"])

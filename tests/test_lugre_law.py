@@ -136,8 +136,9 @@ def errors(controller: str, *overrides: str) -> tuple[float, float, float]:
     exp = load_experiment(ARM_FILE, list(overrides), (controller,))
     result, _ = run_one(exp, controller, EMBEDDED, "lockstep")
     assert result.fault is None and result.ticks == exp.ticks
-    m: dict[str, Any] = result.metrics
-    return m["max_abs_error_rad"], m["rms_error_rad"], m["mean_abs_error_rad"]
+    e = result.tracking
+    assert e.unit == "rad" and e.max is not None and e.rms is not None and e.mean is not None
+    return e.max, e.rms, e.mean
 
 
 def test_the_compensator_with_the_exact_model_beats_pid_on_the_lugre_arm() -> None:
@@ -146,7 +147,7 @@ def test_the_compensator_with_the_exact_model_beats_pid_on_the_lugre_arm() -> No
     assert errors("lugre") == lugre      # deterministic (lockstep): the cached and a fresh run agree
     exp = load_experiment(ARM_FILE, [], ("lugre",))
     again, _ = run_one(exp, "lugre", EMBEDDED, "lockstep")
-    assert again.metrics["max_abs_error_rad"] == lugre[0] and again.metrics["rms_error_rad"] == lugre[1]
+    assert again.tracking.max == lugre[0] and again.tracking.rms == lugre[1]
 
 
 def test_a_30_percent_model_error_costs_the_compensator_its_lead_over_tdcivf() -> None:
