@@ -14,11 +14,18 @@ the only thing the two clocks change:
 * ``realtime``: the wall-clock time since the previous command, so bench jitter acts on the plant
   the way it would on a real machine.
 
-Safety: a command that fails its check (CRC, control bits) is dropped and counted; a stale,
-duplicated or out-of-order seq is dropped and counted while ENABLED (a disabled or faulted drive
-accepts any seq, so a new controller can take over); no command for ``watchdog_periods`` periods
+Safety: a command that fails its check (CRC, control bits) is dropped and counted. Which commands
+are acted on is decided by seq (:meth:`DriveNode._accept`). Enabled, a command whose seq follows
+the last one by 1 to ``SEQ_WINDOW`` is the master's (commands lost in between are counted); an
+older one or a copy is stale. Not enabled (at start, after a disable or a fault), only the command
+right after the last one heard is acted on, so a new master is taken on with two consecutive
+commands, the second acted on: a single frame that happens to pass every check (a rogue node, a
+flood of random frames) can neither enable the drive nor set its torque. A second stream of valid
+commands while enabled (two masters, or two controllers on one node id) is a fault of its own
+(ID_CONFLICT). No command for ``watchdog_periods`` periods
 (realtime) or ``max(watchdog_periods * period, lockstep_watchdog)`` (lockstep) -> FAULT(WATCHDOG),
-torque off; leaving the software position limits while enabled -> FAULT(POSITION_LIMIT). FAULT
+torque off; leaving the software position limits while enabled -> FAULT(POSITION_LIMIT); a plant
+whose state leaves what the encoder can report (non-finite, off its scale) -> FAULT(DIVERGED). FAULT
 sends a DRIVE_FAULT frame and stays until a command with FAULT_RESET; the node keeps running.
 With ``brake_when_disabled`` the holding brake holds the link whenever the drive is not ENABLED.
 """
@@ -42,6 +49,7 @@ from tdc_hil.wire.frames import (
     BRAKE,
     ENABLE,
     FAULT_RESET,
+    INT32,
     SATURATED,
     WATCHDOG_FLAG,
     Codec,
@@ -57,6 +65,7 @@ from .plant import FrictionArm
 from .sensors import EncoderModel, FtSensorModel
 
 ClockMode = Literal["realtime", "lockstep"]
+SEQ_WINDOW = 32  # commands a master's seq may jump ahead (the ones lost in between are counted)
 LOCKSTEP_WATCHDOG = 0.5  # s: a lockstep controller may be slow, but not this slow
 
 
@@ -82,6 +91,7 @@ class DriveCounters:
     commands: int = 0
     bad_frames: int = 0            # our command id, but failed decoding (crc, control bits, dlc)
     stale_commands: int = 0        # duplicated / out-of-order / older seq
+    unconfirmed_commands: int = 0  # heard but not acted on: no master yet, or not the master's seq
     skipped_commands: int = 0      # seq gaps (commands that never arrived)
     foreign_frames: int = 0        # valid frames for other nodes or other functions
     unknown_frames: int = 0        # ids outside the map, extended, remote, error frames
@@ -131,6 +141,11 @@ class DriveNode:
         self.state = DriveState.DISABLED
         self.fault_code = FaultCode.NONE
         self.last_seq: int | None = None
+        self._heard: int | None = None           # the last command heard (acted on or not)
+        self._candidate: int | None = None       # enabled: the last command of another stream
+        self.diverged = False
+        self._last_counts = [0] * self.axes
+        self.encoder_range = (INT32[1] - 1) * self.codec.rad_per_count
         self.last_command_time: float | None = None
         self.applied_torque: Any = 0.0 if self.axes == 1 else [0.0] * self.axes
         self.flags = 0
@@ -204,24 +219,43 @@ class DriveNode:
             self._set = [None] * self.axes
             self.on_command(cmds)
 
-    def _seq_is_new(self, seq: int) -> bool:
-        """Only an enabled drive checks the order: a new master (after a fault or a disable) resyncs."""
-        if self.last_seq is None or self.state is not DriveState.ENABLED:
-            return True
-        delta = (seq - self.last_seq) & 0xFFFF
-        if delta == 0 or delta >= 0x8000:
+    def _accept(self, seq: int) -> bool:
+        """Whether the command with ``seq`` is acted on (see the module's doc: the master's stream, or
+        the second of two consecutive commands of a master being taken on)."""
+        c = self.counters
+        if self.state is DriveState.ENABLED and self.last_seq is not None:
+            delta = (seq - self.last_seq) & 0xFFFF
+            if 0 < delta <= SEQ_WINDOW:
+                if delta > 1:
+                    c.skipped_commands += delta - 1
+                self._heard = seq
+                return True
+            if delta == 0 or delta >= 0x8000:      # a copy, or an older command: never a new stream
+                c.stale_commands += 1
+                return False
+            # ahead by more than the window: another stream of commands; two in a row are a master
+            heard, self._candidate = self._candidate, seq
+            if heard is not None and (seq - heard) & 0xFFFF == 1:
+                self._candidate = None
+                self.fault(FaultCode.ID_CONFLICT, seq)
+            c.unconfirmed_commands += 1
             return False
-        if delta > 1:
-            self.counters.skipped_commands += delta - 1
-        return True
+        # not enabled: only the command right after the last one heard is acted on
+        heard, self._heard = self._heard, seq
+        if heard is not None and (seq - heard) & 0xFFFF == 1:
+            return True
+        if heard is not None and seq == heard:
+            c.stale_commands += 1
+            return False
+        c.unconfirmed_commands += 1
+        return False
 
     def on_command(self, cmds: tuple[TorqueCommand | None, ...]) -> None:
         """One tick: the command of every axis (None for an axis whose command never came: it keeps its
         previous torque)."""
         now = self.clock()
         cmd = next(c for c in cmds if c is not None)
-        if not self._seq_is_new(cmd.seq):
-            self.counters.stale_commands += 1
+        if not self._accept(cmd.seq):
             return
         self.counters.commands += 1
         # 1. how long the previous torque was applied (the only place the clocks differ)
@@ -236,7 +270,7 @@ class DriveNode:
         # 2. state transitions requested by the control words (one state machine for all axes: they
         #    share one safe torque off; every axis must ask for ENABLE)
         controls = [c.control for c in cmds if c is not None]
-        if self.state is DriveState.FAULT and any(ctl & FAULT_RESET for ctl in controls):
+        if self.state is DriveState.FAULT and any(ctl & FAULT_RESET for ctl in controls) and not self.diverged:
             self._fire(Event.RESET)
             self.fault_code = FaultCode.NONE
             self.flags &= ~WATCHDOG_FLAG
@@ -260,19 +294,24 @@ class DriveNode:
                     self.counters.saturated += 1
             torques.append(torque)
         brake = not enabled and self.cfg.drive.brake_when_disabled
-        # 4. physics
+        # 4. physics (a plant that diverged is not stepped again: it has no state left to step)
         if self.axes == 1:
             self.applied_torque = torques[0]
-            self.plant.advance(torques[0], dt, brake=brake)
+            if not self.diverged:
+                self.plant.advance(torques[0], dt, brake=brake)
             positions: Any = (self.plant.position,)
         else:
             self.applied_torque = torques
-            self.plant.advance(np.asarray(torques), dt, brake=brake)
+            if not self.diverged:
+                self.plant.advance(np.asarray(torques), dt, brake=brake)
             positions = self.plant.position.tolist()
+        if not self.diverged and not all(math.isfinite(p) and abs(p) <= self.encoder_range for p in positions):
+            self.diverged = True
+            self.fault(FaultCode.DIVERGED)
         # 5. limits: position, then speed (a drive trips on overspeed long before a runaway arm
         #    reaches its position limits: the trip that matters after a controller stall)
         lo, hi = self.cfg.drive.position_limits
-        if enabled:
+        if enabled and not self.diverged:
             for pos in positions:
                 if not lo <= pos <= hi:
                     self.fault(FaultCode.POSITION_LIMIT, int(round(pos * 1000)))
@@ -300,14 +339,24 @@ class DriveNode:
 
     def _reply(self, seq: int, now: float, positions: Any) -> None:
         status = self._status()
-        if self.axes == 1:
-            force, moment = self.ft.read(self.plant.interaction_torque)
+        if self.diverged:   # the last state the models could report, marked FAULT
+            counts, force, moment = self._last_counts, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0)
         else:
-            force, moment = self.ft.read_tool(self.plant.end_effector_force, self.plant.tool_angle)
-        frames = [self.codec.encoder(node, seq, self.encoder.read(pos), status)
-                  for node, pos in zip(self.nodes, positions)]
-        frames.append(self.codec.ft_force(self.sensor_node, seq, *force))
-        frames.append(self.codec.ft_torque(self.sensor_node, seq, *moment))
+            if self.axes == 1:
+                force, moment = self.ft.read(self.plant.interaction_torque)
+            else:
+                force, moment = self.ft.read_tool(self.plant.end_effector_force, self.plant.tool_angle)
+            counts = self._last_counts = [self.encoder.read(pos) for pos in positions]
+        frames = [self.codec.encoder(node, seq, n, status) for node, n in zip(self.nodes, counts)]
+        try:
+            frames.append(self.codec.ft_force(self.sensor_node, seq, *force))
+            frames.append(self.codec.ft_torque(self.sensor_node, seq, *moment))
+        except CodecError:   # a non-finite force: the plant has diverged after all
+            self.diverged = True
+            self.fault(FaultCode.DIVERGED)
+            del frames[len(self.nodes):]
+            frames.append(self.codec.ft_force(self.sensor_node, seq, 0.0, 0.0, 0.0))
+            frames.append(self.codec.ft_torque(self.sensor_node, seq, 0.0, 0.0, 0.0))
         if not self._inject:
             for fid, data in frames:
                 self.send(fid, data)

@@ -25,6 +25,7 @@ def make(mode: str = "lockstep", **drive: object):  # type: ignore[no-untyped-de
     cfg = DrivePlantFile(PlantConfig(coulomb=0.0, viscous=1.0, gravity=0.0, spring=0.0),
                          DriveConfig(**drive), seed=3, rate_hz=1000.0)  # type: ignore[arg-type]
     node = DriveNode(cfg, lambda i, d: sent.append((i, d)), clock, mode)  # type: ignore[arg-type]
+    command(node, 0, 0.0, Control.NONE)   # a master introduces itself: its next command (seq 1) is acted on
     return node, sent, clock
 
 
@@ -120,13 +121,15 @@ def test_watchdog_realtime_takes_torque_off_and_accepts_a_reset() -> None:
 
 def test_stale_duplicate_and_out_of_order_commands_are_dropped() -> None:
     node, sent, _ = make()
-    command(node, 10, 1.0)
+    command(node, 1, 1.0)
+    command(node, 10, 1.0)      # enabled: a jump within the window (8 commands lost)
+    assert node.counters.skipped_commands == 8
     n = len(sent)
     command(node, 10, 1.0)      # duplicate
     command(node, 9, 1.0)       # older
     assert len(sent) == n and node.counters.stale_commands == 2
     command(node, 13, 1.0)      # a gap of two
-    assert node.counters.skipped_commands == 2 and len(sent) == n + 3
+    assert node.counters.skipped_commands == 8 + 2 and len(sent) == n + 3
 
 
 def test_junk_frames_are_counted_and_change_nothing() -> None:
@@ -173,3 +176,76 @@ def test_watchdog_shorter_than_the_heartbeat_is_not_delayed_by_it() -> None:
     clock.t += 0.025
     node.poll()
     assert node.state.name == "FAULT" and node.fault_code.name == "WATCHDOG"
+
+
+# ------------------------------------------------------------------ which commands are acted on
+def _fresh(mode: str = "lockstep", **drive: object):  # type: ignore[no-untyped-def]
+    """A drive that has heard nothing yet."""
+    sent: list[tuple[int, bytes]] = []
+    clock = FakeClock()
+    cfg = DrivePlantFile(PlantConfig(coulomb=0.0, viscous=1.0, gravity=0.0, spring=0.0),
+                         DriveConfig(**drive), seed=3, rate_hz=1000.0)  # type: ignore[arg-type]
+    return DriveNode(cfg, lambda i, d: sent.append((i, d)), clock, mode), sent  # type: ignore[arg-type]
+
+
+def test_a_single_valid_command_never_enables_the_drive() -> None:
+    """A frame that passes every check (a rogue node, a lucky random frame) is only heard: a master is
+    taken on with two consecutive commands, the second acted on."""
+    node, sent = _fresh()
+    command(node, 4711, 100.0)
+    assert node.state is DriveState.DISABLED and node.applied_torque == 0.0 and sent == []
+    assert node.plant.time == 0.0 and node.counters.unconfirmed_commands == 1
+    command(node, 9, 100.0)                      # not the next one either
+    assert node.state is DriveState.DISABLED and sent == []
+    command(node, 10, 100.0)                     # the second of two consecutive: a master
+    assert node.state is DriveState.ENABLED and node.applied_torque == pytest.approx(100.0) and len(sent) == 3
+
+
+def test_a_flood_of_random_frames_on_the_command_id_applies_no_torque() -> None:
+    """Random payloads on the drive's own command id: the CRC and the control bits stop almost all; the
+    few that pass carry random seqs, which only a consecutive pair (1 in 65 536) could act on."""
+    import random
+
+    rng = random.Random(5)
+    node, sent = _fresh()
+    fid = codec.torque_command(1, 0, 0.0, 0)[0]
+    for _ in range(50000):
+        node.handle_frame(fid, bytes(rng.randrange(256) for _ in range(rng.choice((8, 8, 8, 7, 3)))))
+    c = node.counters
+    assert c.commands == 0 and node.applied_torque == 0.0 and node.plant.time == 0.0 and sent == []
+    assert c.bad_frames > 49000 and c.unconfirmed_commands + c.stale_commands == 50000 - c.bad_frames
+
+
+def test_a_second_master_while_enabled_faults_the_drive_and_copies_do_not() -> None:
+    node, sent, _ = make()
+    for seq in range(1, 6):
+        command(node, seq, 5.0)
+    for seq in range(1, 6):
+        command(node, seq, 5.0)                  # copies of what was acted on: stale, harmless
+    assert node.state is DriveState.ENABLED and node.counters.stale_commands == 5
+    command(node, 30000, 50.0)                   # another stream, far ahead of ours
+    assert node.state is DriveState.ENABLED and node.applied_torque == 5.0
+    command(node, 30001, 50.0)                   # ... and its next command: two masters
+    assert node.state is DriveState.FAULT and node.fault_code is FaultCode.ID_CONFLICT
+    assert node.applied_torque == 0.0
+    assert any(isinstance(v, DriveFault) and v.code == FaultCode.ID_CONFLICT for v in replies(sent))
+
+
+def test_a_plant_that_diverges_faults_the_drive_and_reports_its_last_state() -> None:
+    sent: list[tuple[int, bytes]] = []
+    clock = FakeClock()
+    # built directly (the loader refuses a plant its integrator cannot step stably): a 1e-12 kg m^2 link
+    cfg = DrivePlantFile(PlantConfig(inertia=1e-12, coulomb=0.0, viscous=10.0, gravity=0.0, spring=0.0),
+                         DriveConfig(torque_limit=300.0, position_limits=(-1e30, 1e30), velocity_limit=1e30),
+                         seed=3, rate_hz=1000.0)
+    node = DriveNode(cfg, lambda i, d: sent.append((i, d)), clock, "lockstep")
+    command(node, 0, 0.0, Control.NONE)
+    for seq in range(1, 50):
+        command(node, seq, 100.0)
+    assert node.state is DriveState.FAULT and node.fault_code is FaultCode.DIVERGED
+    decoded = replies(sent)
+    assert any(isinstance(v, DriveFault) and v.code == FaultCode.DIVERGED for v in decoded)
+    encoders = [v for v in decoded if isinstance(v, Encoder)]
+    assert encoders[-1].state is DriveState.FAULT
+    command(node, 50, 0.0, Control.FAULT_RESET)   # a diverged plant cannot be reset back into service
+    assert node.state is DriveState.FAULT

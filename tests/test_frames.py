@@ -46,10 +46,10 @@ GOLDEN = [
     (lambda: codec.encoder(1, 7, -5, 0x12), 0x181, "fbffffff07001217", Encoder(1, 7, -5, 0x12)),
     (lambda: codec.ft_force(16, 9, 1.0, -2.5, 655.34), 0x290, "320083ffff7f0900", FtForce(16, 9, 1.0, -2.5, 655.34)),
     (lambda: codec.ft_torque(16, 9, 0.001, -0.002, 0.0), 0x310, "0100feff00000900", FtTorque(16, 9, 0.001, -0.002, 0.0)),
-    (lambda: codec.fault(1, 2, 2, 8, 300, -1234), 0x081, "020002082c012efb", DriveFault(1, 2, 2, 8, 300, -1234)),
-    (lambda: codec.heartbeat(1, 1, 1, 255, 123456), 0x701, "010102ff40e20100", Heartbeat(1, 1, 1, 2, 255, 123456)),
-    (lambda: codec.heartbeat(1, 2, 1, 3, 65, lockstep=True), 0x701, "8201020341000000",
-     Heartbeat(1, 2, 1, 2, 3, 65, True)),
+    (lambda: codec.fault(1, 2, 2, 8, 300, -1234), 0x081, "0202082c012efb95", DriveFault(1, 2, 2, 8, 300, -1234)),
+    (lambda: codec.heartbeat(1, 1, 1, 255, 123456), 0x701, "010103ffd204000c", Heartbeat(1, 1, 1, 3, 255, 123400)),
+    (lambda: codec.heartbeat(1, 2, 1, 3, 65, lockstep=True), 0x701, "82010303000000c0",
+     Heartbeat(1, 2, 1, 3, 3, 0, True)),
 ]
 
 
@@ -69,7 +69,8 @@ def test_golden_decode(encode, fid: int, payload: str, value) -> None:  # type: 
 
 def test_crc() -> None:
     assert crc8(b"123456789") == 0x4B  # the catalogue check value of CRC-8/SAE-J1850
-    for fid, hexdata in ((0x201, "f049020002010194"), (0x181, "40e20100070005b5")):
+    for fid, hexdata in ((0x201, "f049020002010194"), (0x181, "40e20100070005b5"), (0x081, "0202082c012efb95"),
+                         (0x701, "010103ffd204000c")):
         data = bytes.fromhex(hexdata)
         assert data[7] == crc8_bitwise(fid.to_bytes(2, "little") + data[:7])
 
@@ -81,6 +82,12 @@ def test_position_scaling_and_range() -> None:
     assert Codec(4096).counts(2 * math.pi) == 4096
 
 
+def _signed(fid: int, head_hex: str) -> tuple[bytes]:
+    """Seven payload bytes and their valid CRC: a frame that only its contents make wrong."""
+    head = bytes.fromhex(head_hex)
+    return (head + bytes([crc8_bitwise(fid.to_bytes(2, "little") + head)]),)
+
+
 @pytest.mark.parametrize("fid, data, message", [
     (0x201, bytes.fromhex("f049020002010195"), "bad crc"),
     (0x202, bytes.fromhex("f049020002010194"), "bad crc"),       # copied to another node's id
@@ -88,9 +95,15 @@ def test_position_scaling_and_range() -> None:
     (0x201, bytes.fromhex("f04902000201f1" + "00"), "bad crc"),
     (0x7FF, bytes(8), "not in the frame map"),
     (0x181, bytes.fromhex("40e20100070003") + bytes([crc8(b"\x81\x01" + bytes.fromhex("40e20100070003"))]), "bad state"),
-    (0x701, bytes.fromhex("0101090040e20100"), "protocol version"),
-    (0x701, bytes.fromhex("0501020040e20100"), "bad state byte"),      # an unknown heartbeat bit
-    (0x701, bytes.fromhex("8301020040e20100"), "bad state byte"),      # state 3 does not exist
+    (0x701, bytes.fromhex("010103ffd204000d"), "bad crc"),
+    (0x081, bytes.fromhex("0202082c012efb94"), "bad crc"),
+    (0x081, *_signed(0x081, "0902082c012efb"), "unknown fault code 9"),
+    (0x081, *_signed(0x081, "0000082c012efb"), "unknown fault code 0"),
+    (0x081, *_signed(0x081, "0201082c012efb"), "state 1 is not FAULT"),
+    (0x701, *_signed(0x701, "010109ffd20400"), "protocol version"),
+    (0x701, *_signed(0x701, "050103ffd20400"), "bad state byte"),      # an unknown heartbeat bit
+    (0x701, *_signed(0x701, "830103ffd20400"), "bad state byte"),      # state 3 does not exist
+    (0x701, *_signed(0x701, "010903ffd20400"), "bad node kind"),
 ])
 def test_decoder_rejects(fid: int, data: bytes, message: str) -> None:
     with pytest.raises(CodecError, match=message):

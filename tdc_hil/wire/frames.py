@@ -10,12 +10,12 @@ and priorities fall the way a servo bench wants them (fault > command > feedback
 ========== ================= ============ ==============================================================
 function    id                direction    payload (little-endian)
 ========== ================= ============ ==============================================================
-FAULT       0x080 + node      drive -> *   code u16, state u8, flags u8, seq u16, detail i16
+FAULT       0x080 + node      drive -> *   code u8, state u8, flags u8, seq u16, detail i16, crc8
 ENCODER     0x180 + node      drive -> ctl position i32 [counts], seq u16 (echo), status u8, crc8
 TORQUE_CMD  0x200 + node      ctl -> drive torque i32 [1e-5 Nm], seq u16, control u8, crc8
 FT_FORCE    0x280 + node      F/T -> ctl   fx, fy, fz i16 [0.02 N], seq u16 (echo)
 FT_TORQUE   0x300 + node      F/T -> ctl   mx, my, mz i16 [0.001 Nm], seq u16 (echo)
-HEARTBEAT   0x700 + node      node -> *    state u8 (+0x80 lockstep), kind u8, version u8, counter u8, uptime u32 [ms]
+HEARTBEAT   0x700 + node      node -> *    state u8 (+0x80 lockstep), kind u8, version u8, counter u8, uptime u16 [0.1 s], pad u8, crc8
 ========== ================= ============ ==============================================================
 
 Resolution and range of every scaled field:
@@ -31,8 +31,13 @@ Resolution and range of every scaled field:
   physics runs on the lockstep clock (one period per command) instead of wall time. A controller
   refuses a drive whose clock is not its own: a realtime drive under a lockstep controller integrates
   wall time between commands the law believes are one period apart (protocol version 2 added it).
-* crc8: CRC-8/SAE-J1850 over the id (2 bytes, little-endian) and payload bytes 0-6; a command or
-  encoder frame copied to another node's id, or corrupted, fails it.
+* crc8: CRC-8/SAE-J1850 over the id (2 bytes, little-endian) and payload bytes 0-6, on every frame
+  a node acts on: commands, encoders, faults and heartbeats (protocol version 3 gave the last two
+  one). A frame copied to another node's id, or corrupted, fails it. The F/T frames keep the JR3/ATI
+  layout (three int16 and a counter, no room for a CRC): they are accepted only with the seq of the
+  command in flight, after that tick's encoders (a random frame passes with odds of 1 in 65 536).
+* heartbeat counter: +1 per heartbeat of a node (wrapping at 256); a receiver uses it to tell a
+  second talker on the same node id from a copy of a frame it already heard.
 
 No field carries a float on the wire: non-finite values cannot be sent, and encoding one is a
 :class:`~tdc_hil.errors.CodecError`.
@@ -48,7 +53,7 @@ from typing import NamedTuple
 
 from tdc_hil.errors import CodecError
 
-PROTOCOL_VERSION = 2  # 2: the heartbeat's lockstep bit
+PROTOCOL_VERSION = 3  # 2: the heartbeat's lockstep bit; 3: a CRC on FAULT and HEARTBEAT
 DLC = 8
 
 
@@ -112,6 +117,8 @@ class FaultCode(enum.IntEnum):
     BAD_COMMAND = 3         # command that failed its check while enabled
     INTERNAL = 4            # the drive's own software failed
     OVERSPEED = 5           # joint velocity beyond the drive's velocity limit
+    ID_CONFLICT = 6         # commands from a second master on this node's ids
+    DIVERGED = 7            # the plant's state left what the model can represent (non-finite, off-scale)
 
 
 @dataclass(frozen=True)
@@ -173,12 +180,13 @@ class Layout:
 
 LAYOUTS: dict[Function, Layout] = {
     Function.FAULT: Layout(Function.FAULT, "DRIVE_FAULT", (
-        Signal("code", "H", doc="FaultCode"),
+        Signal("code", "B", doc="FaultCode"),
         Signal("state", "B", doc="DriveState after the fault"),
         Signal("flags", "B", doc="Status flags"),
         Signal("seq", "H", doc="last command seq seen"),
         Signal("detail", "h", doc="code-specific detail (position limit: position in mrad; overspeed: "
                                   "velocity in 0.01 rad/s; saturates at the int16 range)"),
+        Signal("crc", "B", doc="CRC-8/SAE-J1850 of id and bytes 0-6"),
     ), "DRIVE", "Sent once when the drive enters FAULT (and repeated with each heartbeat while in FAULT)."),
     Function.ENCODER: Layout(Function.ENCODER, "ENCODER", (
         Signal("position", "i", doc="counts, 2 pi / counts_per_rev rad each"),
@@ -208,8 +216,11 @@ LAYOUTS: dict[Function, Layout] = {
         Signal("state", "B", doc="bits 0-1 DriveState (sensors: 1 when measuring), 0x80 lockstep clock"),
         Signal("kind", "B", doc="NodeKind: 1 drive, 2 F/T sensor"),
         Signal("version", "B", doc="protocol version"),
-        Signal("counter", "B", doc="wraps at 256"),
-        Signal("uptime", "I", doc="ms since the node started"),
+        Signal("counter", "B", doc="+1 per heartbeat, wraps at 256"),
+        Signal("uptime", "H", Scale(0.1, "s", 0, 0xFFFF), "since the node started (lockstep: simulated time); "
+                                                         "wraps after 6553.5 s"),
+        Signal("reserved", "B", doc="0"),
+        Signal("crc", "B", doc="CRC-8/SAE-J1850 of id and bytes 0-6"),
     ), "ANY", "Periodic life sign of every node."),
 }
 
@@ -219,6 +230,8 @@ _S_TORQUE = LAYOUTS[Function.TORQUE_CMD].struct
 _S_FT = LAYOUTS[Function.FT_FORCE].struct  # FT_TORQUE has the same shape
 _S_HEARTBEAT = LAYOUTS[Function.HEARTBEAT].struct
 _S_HEAD7 = struct.Struct("<H7s")
+_FAULT_CODES = frozenset(int(c) for c in FaultCode)
+_NODE_KINDS = frozenset(int(k) for k in NodeKind)
 
 
 # --------------------------------------------------------------------------------------- CRC-8
@@ -357,14 +370,18 @@ class Codec:
             _sat(mx, MOMENT_SCALE, "mx"), _sat(my, MOMENT_SCALE, "my"), _sat(mz, MOMENT_SCALE, "mz"), seq & 0xFFFF)
 
     def fault(self, node: int, code: int, state: int, flags: int, seq: int, detail: int) -> tuple[int, bytes]:
+        fid = int(Function.FAULT) + node
         detail = max(INT16[0], min(INT16[1], int(detail)))
-        return int(Function.FAULT) + node, _S_FAULT.pack(code, state, flags, seq & 0xFFFF, detail)
+        head = _S_FAULT.pack(code & 0xFF, state, flags, seq & 0xFFFF, detail, 0)[:7]
+        return fid, head + bytes((_frame_crc(fid, head),))
 
     def heartbeat(self, node: int, state: int, kind: int, counter: int, uptime_ms: int,
                   lockstep: bool = False) -> tuple[int, bytes]:
-        return int(Function.HEARTBEAT) + node, _S_HEARTBEAT.pack(
+        fid = int(Function.HEARTBEAT) + node
+        head = _S_HEARTBEAT.pack(
             (state & STATE_MASK) | (HEARTBEAT_LOCKSTEP if lockstep else 0), kind, PROTOCOL_VERSION,
-            counter & 0xFF, uptime_ms & 0xFFFFFFFF)
+            counter & 0xFF, (uptime_ms // 100) & 0xFFFF, 0, 0)[:7]
+        return fid, head + bytes((_frame_crc(fid, head),))
 
     # -- conversions -----------------------------------------------------------------------
     def counts(self, position: float) -> int:
@@ -406,13 +423,25 @@ class Codec:
                 raise CodecError(f"TORQUE_CMD 0x{arbitration_id:03X}: unknown control bits 0x{control:02X}")
             return TorqueCommand(node, seq, raw * TORQUE_SCALE.lsb, control)
         if function is Function.FAULT:
-            return DriveFault(node, *_S_FAULT.unpack(data))
-        state, kind, version, counter, uptime = _S_HEARTBEAT.unpack(data)
+            code, state, flags, seq, detail, crc = _S_FAULT.unpack(data)
+            if crc != _frame_crc(arbitration_id, data[:7]):
+                raise CodecError(f"DRIVE_FAULT 0x{arbitration_id:03X}: bad crc")
+            if code not in _FAULT_CODES or code == FaultCode.NONE:
+                raise CodecError(f"DRIVE_FAULT 0x{arbitration_id:03X}: unknown fault code {code}")
+            if state != DriveState.FAULT:
+                raise CodecError(f"DRIVE_FAULT 0x{arbitration_id:03X}: state {state} is not FAULT")
+            return DriveFault(node, code, state, flags, seq, detail)
+        state, kind, version, counter, uptime, reserved, crc = _S_HEARTBEAT.unpack(data)
+        if crc != _frame_crc(arbitration_id, data[:7]):
+            raise CodecError(f"HEARTBEAT 0x{arbitration_id:03X}: bad crc")
         if version != PROTOCOL_VERSION:
             raise CodecError(f"HEARTBEAT 0x{arbitration_id:03X}: protocol version {version}, expected {PROTOCOL_VERSION}")
         if state & ~(STATE_MASK | HEARTBEAT_LOCKSTEP) or state & STATE_MASK > _STATE_MAX:
             raise CodecError(f"HEARTBEAT 0x{arbitration_id:03X}: bad state byte 0x{state:02X}")
-        return Heartbeat(node, state & STATE_MASK, kind, version, counter, uptime, bool(state & HEARTBEAT_LOCKSTEP))
+        if kind not in _NODE_KINDS or reserved:
+            raise CodecError(f"HEARTBEAT 0x{arbitration_id:03X}: bad node kind {kind}")
+        return Heartbeat(node, state & STATE_MASK, kind, version, counter, uptime * 100,
+                         bool(state & HEARTBEAT_LOCKSTEP))
 
 
 def _sat(value: float, scale: Scale, name: str) -> int:

@@ -68,6 +68,9 @@ def enable(p: Exchange, lockstep_timeout: float) -> None:
         control |= Control.FAULT_RESET
         tracker.drive_fault = None
     limit = lockstep_timeout if p.mode == "lockstep" else REALTIME_ENABLE_TIMEOUT
+    # a drive takes a new master on with two consecutive commands and acts on the second (a single
+    # frame, which could be anyone's, never enables it): the first one only introduces us
+    p.command_all(0.0, int(control))
     for _ in range(ENABLE_TRIES):
         sent = p.command_all(0.0, int(control))
         p.await_reply(sent + limit)
