@@ -254,6 +254,8 @@ class DriveNode:
         """One tick: the command of every axis (None for an axis whose command never came: it keeps its
         previous torque)."""
         now = self.clock()
+        if self.mode == "realtime":
+            self._watchdog(now)   # a command after the watchdog expired finds the drive faulted
         cmd = next(c for c in cmds if c is not None)
         if not self._accept(cmd.seq):
             return
@@ -399,18 +401,25 @@ class DriveNode:
         while self._pending and self._pending[0][0] <= now:
             _, _, fid, data = heapq.heappop(self._pending)
             self.send(fid, data)
+        self._watchdog(now)
+        if now >= self.next_heartbeat:
+            self.heartbeat()
+            self.next_heartbeat = now + self.cfg.drive.heartbeat_interval
+
+    def _watchdog(self, now: float) -> None:
+        """Trip the watchdog if the master has been silent for longer than ``watchdog_timeout``.
+
+        Realtime: the last torque was applied until the watchdog expired, however late this runs (a
+        cooperatively serviced drive polls when it is next called; a drive that was itself stopped
+        finds, when it runs again, commands that waited in its queue); from then on, torque off, so
+        a command that comes after the expiry never resumes the old torque."""
         if (self.state is DriveState.ENABLED and self.last_command_time is not None
                 and now - self.last_command_time > self.watchdog_timeout):
             if self.mode == "realtime":
-                # the last torque was applied until the watchdog expired (however late this poll runs:
-                # a cooperatively serviced drive polls when it is next called); from then on, torque off
                 held = self.applied_torque if self.axes == 1 else np.asarray(self.applied_torque)
                 self.plant.advance(held, self.watchdog_timeout)
                 self.last_command_time += self.watchdog_timeout
             self.fault(FaultCode.WATCHDOG)
-        if now >= self.next_heartbeat:
-            self.heartbeat()
-            self.next_heartbeat = now + self.cfg.drive.heartbeat_interval
 
     def heartbeat(self) -> None:
         """Life signs of the drive and its sensor; a faulted drive repeats its fault frame first."""

@@ -12,7 +12,7 @@ from typing import Protocol
 
 from tdc_hil.config.experiment import replace
 from tdc_hil.config.files import load_drive_file
-from tdc_hil.errors import UserError
+from tdc_hil.errors import BusFailure, UserError
 from tdc_hil.host import rt
 from tdc_hil.wire.ports import Port, open_bus, parse_bus_spec
 
@@ -64,6 +64,19 @@ class DriveLoop:
     def run(self, keep_going: Callable[[], bool] = lambda: True) -> None:
         while self.running and keep_going():
             self.service(0.05)
+
+
+def run_until_stopped(loop: DriveLoop, keep_going: Callable[[], bool], torque_off: Callable[[], None]) -> int:
+    """Run the drive's loop; a bus that fails under it (the interface set down or deleted, the socket
+    gone) takes the torque off at once and ends the process with status 1 and one line: a drive that
+    cannot hear its master must not wait for one (the controller's side fails safe the same way)."""
+    try:
+        loop.run(keep_going)
+    except BusFailure as exc:
+        torque_off()
+        print(f"firmware_sim: {exc}; torque off, exiting", file=sys.stderr)
+        return 1
+    return 0
 
 
 def parent_alive(pid: int) -> bool:
@@ -118,16 +131,17 @@ def main(argv: list[str] | None = None) -> int:
         os.replace(args.ready_file + ".tmp", args.ready_file)
     node.heartbeat()
     keep: Callable[[], bool] = (lambda: parent_alive(parent)) if args.exit_with_parent else (lambda: True)
+    status = 0
     try:
-        loop.run(keep)
+        status = run_until_stopped(loop, keep, node.shutdown)
     finally:
         node.shutdown()
         c = node.counters
-        print(f"firmware_sim: node {node.node} stopped: {c.commands} commands, {c.bad_frames} bad, "
-              f"{c.stale_commands} stale, {c.unknown_frames} unknown, {c.foreign_frames} foreign, "
-              f"faults {dict(c.faults) or 'none'}", file=sys.stderr)
+        print(f"firmware_sim: node {node.node} stopped: {c.commands} commands, {c.unconfirmed_commands} "
+              f"unconfirmed, {c.bad_frames} bad, {c.stale_commands} stale, {c.unknown_frames} unknown, "
+              f"{c.foreign_frames} foreign, faults {dict(c.faults) or 'none'}", file=sys.stderr)
         port.close()
-    return 0
+    return status
 
 
 def _run_cia402(node: Cia402Drive, port: Port, args: argparse.Namespace) -> int:
@@ -146,10 +160,11 @@ def _run_cia402(node: Cia402Drive, port: Port, args: argparse.Namespace) -> int:
         os.replace(args.ready_file + ".tmp", args.ready_file)
     node.start()
     keep: Callable[[], bool] = (lambda: parent_alive(parent)) if args.exit_with_parent else (lambda: True)
+    status = 0
     try:
-        loop.run(keep)
+        status = run_until_stopped(loop, keep, node.shutdown)
     finally:
         node.shutdown()
         print(f"firmware_sim: cia402 node {node.node} stopped: {node.summary()}", file=sys.stderr)
         port.close()
-    return 0
+    return status

@@ -160,7 +160,8 @@ def cmd_compare(args: argparse.Namespace) -> int:
 def cmd_export(args: argparse.Namespace) -> int:
     from tdc_hil.logs.canfile import export_frames
 
-    n = export_frames(args.log, args.format, args.output, args.direction, args.channel)
+    n = export_frames(args.log, args.format, args.output, args.direction, args.channel,
+                      say=lambda text: print(f"tdc-hil: note: {text}", file=sys.stderr))
     print(f"wrote {n} frames to {args.output}", file=sys.stderr)
     return 0
 

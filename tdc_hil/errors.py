@@ -42,7 +42,12 @@ class LogFileError(UserError, ValueError):
 
 class CodecError(TdcHilError, ValueError):
     """A CAN frame does not decode or a value cannot be encoded: wrong id or length, bad checksum,
-    a non-finite or out-of-range value."""
+    a non-finite or out-of-range value. ``reason`` says which, in one word (``crc``, ``length``,
+    ``content``, ``id``, ``value``), so that rejected frames can be counted by reason."""
+
+    def __init__(self, message: str, reason: str = "value") -> None:
+        super().__init__(message)
+        self.reason = reason
 
 
 class BenchFault(TdcHilError):
@@ -61,6 +66,14 @@ class BusFailure(BenchFault, OSError):
 
     def __init__(self, message: str) -> None:
         super().__init__("bus", message)
+
+
+class LogFailure(BenchFault):
+    """The run's log cannot be written any more (the disk is full, the writer process died): the bench
+    stops, since a run that is not logged is not the experiment."""
+
+    def __init__(self, message: str) -> None:
+        super().__init__("log", message)
 
 
 class BenchTimeout(BenchFault, TimeoutError):

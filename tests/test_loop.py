@@ -134,9 +134,10 @@ def test_a_tick_is_complete_with_every_encoder_and_the_force() -> None:
     t = _tracker([1, 2])
     t.expect(7)
     assert not t.take(*codec.encoder(1, 7, 100, 1))
-    assert not t.take(*codec.ft_force(0x10, 7, 0.0, 2.0, 0.0))
-    assert t.reply.positions is None                      # axis 2 not in yet
-    assert t.take(*codec.encoder(2, 7, -100, 1))
+    assert not t.take(*codec.ft_force(0x10, 7, 9.0, 9.0, 9.0))  # ahead of the encoders: never the drive's
+    assert t.reply.positions is None and t.reply.force is None and t.frames()["early_replies"] == 1
+    assert not t.take(*codec.encoder(2, 7, -100, 1))
+    assert t.take(*codec.ft_force(0x10, 7, 0.0, 2.0, 0.0))
     assert t.reply.positions == [100 * codec.rad_per_count, -100 * codec.rad_per_count]
     assert t.reply.force == pytest.approx((0.0, 2.0, 0.0))
     assert t.frames()["replies"] == 1

@@ -140,6 +140,19 @@ class PlantConfig:
             if not explicit_oscillator_stable(h, b.stiffness, b.damping, reduced):
                 raise ValueError(f"backlash: the mesh (stiffness {b.stiffness}, damping {b.damping}) is unstable at "
                                  f"substep_hz {self.substep_hz}; raise substep_hz")
+        # the link itself: its spring, gravity (linearised about the bottom) and the wall are stiffness,
+        # viscous friction and the wall's damping damping, all explicit in the drive's substep
+        stiffness = self.spring + self.mass * self.gravity * self.length
+        damping = self.viscous
+        if self.wall is not None:
+            stiffness += self.wall.stiffness
+            damping += self.wall.damping
+        if not explicit_oscillator_stable(h, stiffness, damping, link):
+            least = (h * h * stiffness + 2.0 * h * damping) / 4.0
+            raise ValueError(f"inertia {self.inertia:g} kg m^2 is too small for the drive's {self.substep_hz:g} Hz "
+                             f"integrator with stiffness {stiffness:g} Nm/rad and damping {damping:g} Nms/rad: "
+                             f"it steps stably only above {least:.3g} kg m^2 (h^2 K + 2 h C < 4 I); raise "
+                             "substep_hz or the inertia")
         if self.friction == "lugre" and not self.coulomb > 0.0:
             raise ValueError(f"lugre: coulomb ({self.coulomb}) must be > 0: g(v) >= F_c is the level the bristles "
                              "slide at, and F_c = 0 would make them infinitely stiff")

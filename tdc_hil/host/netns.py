@@ -33,9 +33,10 @@ def namespace_is_isolated() -> bool:
 SETUP = "ip link set lo up && ip route add 239.0.0.0/8 dev lo && exec \"$@\""
 
 
-def isolated_command(argv: list[str]) -> list[str]:
-    """``argv`` wrapped so that it runs in a fresh loopback-only namespace (unchanged if already in one)."""
-    if namespace_is_isolated():
+def isolated_command(argv: list[str], fresh: bool = False) -> list[str]:
+    """``argv`` wrapped so that it runs in a fresh loopback-only namespace (unchanged if already in one,
+    unless ``fresh``: a namespace of its own, e.g. for a command that sets its loopback down)."""
+    if namespace_is_isolated() and not fresh:
         return list(argv)
     unshare = shutil.which("unshare")
     if unshare is None:

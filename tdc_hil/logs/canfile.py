@@ -29,6 +29,7 @@ csv      absolute, full float (``repr``)             no         every frame read
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from datetime import datetime
 from pathlib import Path
 from typing import Any
@@ -125,7 +126,7 @@ def frame_to_message(frame: dict[str, Any], channel: str = CHANNEL) -> can.Messa
 
 
 def export_frames(log_path: str, fmt: str, out_path: str, direction: str = "both",
-                  channel: str | None = None) -> int:
+                  channel: str | None = None, say: Callable[[str], None] = lambda text: None) -> int:
     """Write the frames of ``log_path`` (``tx``, ``rx`` or ``both``) to ``out_path`` as ``fmt``, every
     frame on ``channel`` (default: the interface the run used, so ``canplayer -I`` of a ``.log`` needs
     no mapping).
@@ -138,6 +139,9 @@ def export_frames(log_path: str, fmt: str, out_path: str, direction: str = "both
         raise UserError(f"unknown direction {direction!r} (known: {', '.join(DIRECTIONS)})")
     out = output_file(out_path)
     log = read_log(log_path, frames=True)
+    if log.damaged or log.truncated:
+        say(f"{log_path} is {'damaged' if log.damaged else 'truncated'} ({log.problem}): exporting the frames "
+            "that were intact")
     name = channel if channel else recorded_channel(log.run.get("bus", ""))
     if not name.strip() or any(c.isspace() for c in name):
         raise UserError(f"--channel {channel!r}: a channel is an interface name such as vcan0")

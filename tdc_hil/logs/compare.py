@@ -87,6 +87,8 @@ def run_figures(log: RunLog) -> dict[str, Any]:
             "mode": mode,
         },
         "truncated": bool(log.truncated),
+        "damaged": log.damaged,
+        "ticks_missing": log.missing_ticks(),
     }
 
 

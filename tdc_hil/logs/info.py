@@ -35,8 +35,11 @@ def log_info(path: str) -> dict[str, Any]:
         "ticks": int(ticks),
         "ticks_planned": int(run.get("ticks_planned", "0") or 0),
         "duration_s": round(float(t[-1]) + period, 6) if ticks else 0.0,
-        "complete": not log.truncated,
+        "complete": not log.truncated and not log.damaged and log.missing_ticks() == 0,
         "truncated": log.truncated,
+        "damaged": log.damaged,
+        "ticks_missing": log.missing_ticks(),
+        "chunks_skipped": log.damage.chunks_skipped if log.damage else 0,
         "fault": log.fault,
         "topics": {TICK_TOPIC: int(ticks), FRAMES_TOPIC: len(log.frames)},
         "frames": {"tx": sum(1 for f in log.frames if f["direction"] == "tx"),
@@ -52,7 +55,7 @@ def log_info(path: str) -> dict[str, Any]:
     }
     if summary is not None:
         out["summary"] = {k: summary.get(k) for k in ("timing", "frames", "bus_load_pct") if k in summary}
-    if log.truncated:
+    if log.truncated or log.damaged:
         out["problem"] = log.problem
     return out
 

@@ -1,16 +1,21 @@
-"""Reading a run's MCAP log back: ticks, frames and metadata, even from a truncated file.
+"""Reading a run's MCAP log back: ticks, frames and metadata, even from a truncated or damaged file.
 
-mcap's :class:`~mcap.stream_reader.StreamReader` reads the file record by record, so a file whose
-writer was killed mid-chunk still yields every message of every complete chunk before the cut;
-``truncated`` says so. A file that is not MCAP, or is corrupt before its first message, is a
+The file is read record by record (mcap's own record classes), every chunk checked against its CRC:
+a file whose writer was killed mid-chunk still yields every message of every complete chunk before
+the cut (``truncated``), and a chunk that fails its CRC or does not decompress is left out and
+counted, never decoded into numbers (``damage``). After a record whose framing is broken the next
+record that parses and checks is found and reading goes on. Which ticks are missing is
+:meth:`RunLog.missing_ticks`. A file that is not MCAP, or is corrupt before its first message, is a
 :class:`~tdc_hil.errors.LogFileError` (one line, exit 2 at the CLI).
 """
 
 from __future__ import annotations
 
+import io
 import json
+import mmap
 import struct
-import zlib
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -18,7 +23,7 @@ from typing import Any
 import numpy as np
 
 from tdc_hil.errors import LogFileError
-from tdc_hil.logs.ticks import TickLayout
+from tdc_hil.logs.ticks import TICK, TickLayout
 from tdc_hil.logs.writer import FRAMES_TOPIC, TICK_TOPIC, decode_frame_cdr
 
 
@@ -32,6 +37,7 @@ class RunLog:
     frames: list[dict[str, Any]] = field(default_factory=list)
     truncated: bool = False
     problem: str = ""
+    damage: Damage | None = None
 
     @property
     def run(self) -> dict[str, str]:
@@ -76,6 +82,19 @@ class RunLog:
         return name in self.fields
 
     @property
+    def damaged(self) -> bool:
+        """Chunks were left out (a CRC that failed, data that did not decompress) or bytes skipped."""
+        return self.damage is not None and self.damage.damaged
+
+    def missing_ticks(self) -> int:
+        """Ticks absent from the run's numbering, from tick 0 to the last one read (a damaged chunk's;
+        a truncated file's missing tail is not counted: see ``truncated``)."""
+        if self.ticks.shape[0] == 0 or TICK not in self.fields:
+            return 0
+        numbers = self.column(TICK)
+        return int(numbers[-1]) + 1 - int(np.unique(numbers).size)
+
+    @property
     def layout(self) -> TickLayout:
         """The tick row the log was written with (the number of joints read off its fields)."""
         try:
@@ -97,11 +116,123 @@ class RunLog:
         return np.column_stack([self.column(n) for n in names])
 
 
+@dataclass
+class Damage:
+    """What reading a log had to leave out: chunks that failed their CRC or did not decompress, bytes
+    skipped to find the next record after a broken one, and whether the file ends early."""
+
+    chunks_skipped: int = 0
+    bytes_skipped: int = 0
+    truncated: bool = False
+    problems: list[str] = field(default_factory=list)
+
+    @property
+    def damaged(self) -> bool:
+        return bool(self.chunks_skipped or self.bytes_skipped)
+
+    def note(self, text: str) -> None:
+        if len(self.problems) < 8:
+            self.problems.append(text)
+
+
+MAGIC = b"\x89MCAP0\r\n"
+_CHUNK_SIGNATURE = b"\x04\x00\x00\x00zstd"    # a chunk's compression field, 37 bytes into the record
+_CHUNK_SIGNATURE_AT = 1 + 8 + 8 + 8 + 8 + 4
+_METADATA_NAMES = ("run", "summary", "fault", "writer")
+RECORD_SIZE_LIMIT = 1 << 28
+
+
+def _records(buf: Any, damage: Damage) -> Iterator[Any]:
+    """Every record of an MCAP file in ``buf`` (bytes or mmap), the records inside chunks included,
+    checked: a chunk is used only if it decompresses and its CRC matches; after a record whose
+    framing is broken the next record that parses (a chunk that passes its CRC, or a metadata record)
+    is looked for and reading goes on from there. ``damage`` says what was left out."""
+    from mcap.data_stream import ReadDataStream
+    from mcap.opcode import Opcode
+    from mcap.records import Channel, Chunk, DataEnd, Footer, Message, Metadata, Schema
+    from mcap.stream_reader import breakup_chunk
+
+    readers: dict[int, Any] = {Opcode.CHANNEL: Channel.read, Opcode.SCHEMA: Schema.read, Opcode.CHUNK: Chunk.read,
+                               Opcode.METADATA: Metadata.read, Opcode.FOOTER: Footer.read,
+                               Opcode.DATA_END: DataEnd.read}
+    size = len(buf)
+    pos = len(MAGIC)
+
+    def parse(at: int) -> tuple[Any, int]:
+        if at + 9 > size:
+            raise EOFError("the file ends inside a record header")
+        opcode = buf[at]
+        length = int.from_bytes(buf[at + 1:at + 9], "little")
+        end = at + 9 + length
+        if length > RECORD_SIZE_LIMIT or end > size:
+            raise EOFError(f"a record of {length} bytes at byte {at} runs past the end of the file")
+        if opcode == Opcode.MESSAGE:
+            return Message.read(ReadDataStream(io.BytesIO(buf[at + 9:end])), length), end
+        read = readers.get(opcode)
+        if read is None:
+            if opcode not in set(Opcode):
+                raise ValueError(f"unknown record opcode 0x{opcode:02X} at byte {at}")
+            return None, end
+        record = read(ReadDataStream(io.BytesIO(buf[at + 9:end])))
+        if isinstance(record, Chunk):
+            records = breakup_chunk(record, validate_crc=True)
+            return records, end
+        return record, end
+
+    def resync(after: int) -> int | None:
+        """The offset of the next record after ``after`` that parses (and, for a chunk, passes its CRC)."""
+        candidates: list[int] = []
+        hit: int = buf.find(_CHUNK_SIGNATURE, after + _CHUNK_SIGNATURE_AT)
+        if hit >= 0:
+            candidates.append(hit - _CHUNK_SIGNATURE_AT)
+        for name in _METADATA_NAMES:
+            hit = buf.find(len(name).to_bytes(4, "little") + name.encode(), after + 9)
+            if hit >= 0:
+                candidates.append(hit - 9)
+        for at in sorted(candidates):
+            if at <= after or buf[at] not in (Opcode.CHUNK, Opcode.METADATA):
+                continue
+            try:
+                parse(at)
+            except Exception:  # noqa: BLE001 - not a record after all: look further
+                further: int | None = resync(at)
+                return further
+            return at
+        return None
+
+    while pos < size:
+        try:
+            record, end = parse(pos)
+        except Exception as exc:  # noqa: BLE001 - a broken record (zstd, struct, CRC, garbage length)
+            if pos + 9 <= size and buf[pos] == Opcode.CHUNK:
+                length = int.from_bytes(buf[pos + 1:pos + 9], "little")
+                if pos + 9 + length <= size and length <= RECORD_SIZE_LIMIT:
+                    damage.chunks_skipped += 1      # its framing holds: only its contents are bad
+                    damage.note(f"chunk at byte {pos}: {type(exc).__name__}: {exc}".strip())
+                    pos += 9 + length
+                    continue
+            nxt = resync(pos)
+            if nxt is None:
+                damage.truncated = True
+                damage.note(f"at byte {pos}: {type(exc).__name__}: {exc}".strip())
+                return
+            damage.bytes_skipped += nxt - pos
+            damage.note(f"bytes {pos}-{nxt}: unreadable ({type(exc).__name__}), skipped")
+            pos = nxt
+            continue
+        if isinstance(record, list):
+            yield from record
+        elif isinstance(record, Footer):
+            return
+        elif record is not None:
+            yield record
+        pos = end
+    damage.truncated = True
+
+
 def read_log(path: str | Path, frames: bool = True) -> RunLog:
-    """Read ``path``; tolerate truncation, refuse what is not a tdc-hil MCAP log."""
-    from mcap.exceptions import McapError
-    from mcap.records import Channel, Footer, Message, Metadata, Schema
-    from mcap.stream_reader import StreamReader
+    """Read ``path``; tolerate truncation and damage (and say so), refuse what is not a tdc-hil log."""
+    from mcap.records import Channel, Message, Metadata, Schema
 
     p = Path(path)
     try:
@@ -113,42 +244,46 @@ def read_log(path: str | Path, frames: bool = True) -> RunLog:
     except OSError as exc:
         raise LogFileError(f"{p}: cannot open: {exc.strerror}") from exc
     with f:
-        head = f.read(8)
-        if head != b"\x89MCAP0\r\n":
+        if f.read(8) != MAGIC:
             raise LogFileError(f"{p}: not an MCAP file")
-        f.seek(0)
+        try:
+            buf: Any = mmap.mmap(f.fileno(), 0, access=mmap.ACCESS_READ)
+        except (ValueError, OSError):
+            f.seek(0)
+            buf = f.read()
         channels: dict[int, str] = {}
         schemas: dict[int, Schema] = {}
         metadata: dict[str, dict[str, str]] = {}
         ticks: list[bytes] = []
         times: list[int] = []
         frame_list: list[dict[str, Any]] = []
-        truncated, problem = False, ""
+        damage = Damage()
         try:
-            for record in StreamReader(f, record_size_limit=1 << 28).records:
+            for record in _records(buf, damage):
                 if isinstance(record, Message):
                     topic = channels.get(record.channel_id)
                     if topic == TICK_TOPIC:
                         ticks.append(record.data)
                         times.append(record.log_time)
                     elif topic == FRAMES_TOPIC and frames:
-                        frame_list.append(decode_frame_cdr(record.data))
+                        try:
+                            frame_list.append(decode_frame_cdr(record.data))
+                        except struct.error:
+                            damage.note("a frame message that does not decode")
                 elif isinstance(record, Channel):
                     channels[record.id] = record.topic
                 elif isinstance(record, Schema):
                     schemas[record.id] = record
                 elif isinstance(record, Metadata):
                     metadata[record.name] = dict(record.metadata)
-                elif isinstance(record, Footer):
-                    break
-        except (McapError, ValueError, struct.error, EOFError, zlib.error, MemoryError, KeyError,
-                IndexError, UnicodeDecodeError, OSError) as exc:
-            truncated, problem = True, f"{type(exc).__name__}: {exc}".strip()
-        except Exception as exc:  # noqa: BLE001 - zstandard raises its own types; report, don't crash
-            truncated, problem = True, f"{type(exc).__name__}: {exc}".strip()
+        finally:
+            if isinstance(buf, mmap.mmap):
+                buf.close()
+    truncated = damage.truncated
+    problem = "; ".join(damage.problems)
     if "run" not in metadata:
-        if not ticks and truncated:
-            raise LogFileError(f"{p}: corrupt or truncated before any data ({problem})")
+        if not ticks and (truncated or damage.damaged):
+            raise LogFileError(f"{p}: corrupt or truncated before any data ({problem or 'no records'})")
         raise LogFileError(f"{p}: not a tdc-hil log (no run metadata)")
     try:
         fields = tuple(json.loads(metadata["run"]["fields"]))
@@ -160,4 +295,5 @@ def read_log(path: str | Path, frames: bool = True) -> RunLog:
         raise LogFileError(f"{p}: tick messages do not match the tick schema")
     table = np.frombuffer(b"".join(good), dtype="<f8").reshape(len(good), len(fields)) if good else \
         np.zeros((0, len(fields)))
-    return RunLog(str(p), metadata, fields, table, np.asarray(times, dtype=np.int64), frame_list, truncated, problem)
+    return RunLog(str(p), metadata, fields, table, np.asarray(times, dtype=np.int64), frame_list, truncated, problem,
+                  damage)

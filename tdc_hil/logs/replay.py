@@ -23,7 +23,7 @@ import numpy as np
 from tdc_hil.config.experiment import CONTROLLER_NAMES
 from tdc_hil.config.files import experiment_from_dict
 from tdc_hil.config.paths import apply_overrides, parse_override
-from tdc_hil.errors import UserError
+from tdc_hil.errors import LogFileError, UserError
 from tdc_hil.laws import Measurement, make_law
 from tdc_hil.logs import ticks
 from tdc_hil.logs.metrics import error_metrics, percentiles_us
@@ -41,6 +41,10 @@ def replay_offline(path: str, controller: str | None = None, overrides: list[str
     parsed = [parse_override(o) for o in (overrides or [])]
     exp = experiment_from_dict(apply_overrides(raw, parsed, (name,)), f"{path} (recorded config"
                                f"{' with --set' if parsed else ''})")
+    missing = log.missing_ticks()
+    if missing:
+        raise LogFileError(f"{path}: {missing} ticks are missing (damaged chunks were left out: tdc-hil info "
+                           "says which); an offline replay needs every tick up to the last one")
     law = make_law(name, exp)
     t, stale = log.column(ticks.TIME), log.column(ticks.STALE)
     theta, recorded = log.positions(), log.torques()
@@ -69,6 +73,7 @@ def replay_offline(path: str, controller: str | None = None, overrides: list[str
         "bit_identical": bool(n and np.array_equal(out, recorded)),
         "same_law_and_gains": same_law,
         "truncated": log.truncated,
+        "damaged": log.damaged,
     }
     # what the law's reference would have been tracked with the same (recorded) positions
     result["recorded_error"] = error_metrics(log.column(ticks.ERROR))

@@ -27,6 +27,8 @@ import time
 from collections.abc import Sequence
 from typing import IO, Any
 
+from tdc_hil.errors import LogFailure
+
 TICK_TOPIC = "/tdc_hil/tick"
 FRAMES_TOPIC = "/can/frames"
 TICK_SCHEMA = "tdc_hil/msg/Tick"
@@ -81,8 +83,34 @@ def decode_frame_cdr(payload: bytes) -> dict[str, Any]:
 
 
 # ----------------------------------------------------------------------------------- loop side
+WRITER_FAILED = 3
+"""The writer process's exit status when it could not write the file (its one line on stderr says why)."""
+BACKLOG_LIMIT = 16 << 20
+"""Bytes the loop side holds for a writer that does not read (about 30 s of a 1 kHz run) before it
+gives the writer up: the loop never blocks on the log."""
+
+
+def write_problem(exc: OSError, path: str) -> str:
+    """One line for a write that failed: what happened to the file, where."""
+    import errno
+
+    what = {errno.ENOSPC: "the disk is full (no space left on the device)",
+            errno.EDQUOT: "the disk quota is exhausted",
+            errno.EFBIG: "the file size limit is reached",
+            errno.EROFS: "the file system is read-only",
+            errno.EIO: "an I/O error"}.get(exc.errno or 0, exc.strerror or str(exc))
+    return f"{path}: {what}"
+
+
 class McapSink:
-    """In the controller process: a frame listener and a tick sink feeding the writer process."""
+    """In the controller process: a frame listener and a tick sink feeding the writer process.
+
+    The pipe to the writer is non-blocking: what the writer has not taken yet stays in a buffer (up to
+    ``BACKLOG_LIMIT``), so a slow disk delays the log, never the loop. A writer that is gone (it
+    could not write the file: the disk is full; or it was killed) makes :meth:`tick` raise
+    :class:`~tdc_hil.errors.LogFailure` with its one line: the run stops, the file keeps every chunk
+    written before.
+    """
 
     def __init__(self, path: str, fields: Sequence[str], metadata: dict[str, str]) -> None:
         self.path = path
@@ -103,6 +131,7 @@ class McapSink:
             fcntl.fcntl(self._fd, 1031, 256 * 1024)  # F_SETPIPE_SZ: ~0.5 s of ticks at 1 kHz
         except (ImportError, OSError):
             pass
+        os.set_blocking(self._fd, False)
         header = json.dumps({"fields": self.fields, "metadata": metadata}).encode()
         self._buf += _REC_BLOB.pack(b"H", len(header)) + header
         self._flush()
@@ -122,6 +151,8 @@ class McapSink:
         self._buf += self._row.pack(*row)
         self.ticks += 1
         self._flush()
+        if self.failed is not None:
+            raise LogFailure(self.failed)
 
     def metadata(self, name: str, values: dict[str, str]) -> None:
         blob = json.dumps({"name": name, "values": values}).encode()
@@ -131,28 +162,53 @@ class McapSink:
     def _flush(self) -> None:
         if self.failed is not None or not self._buf:
             return
-        view = memoryview(self._buf)
+        written = 0
         try:
-            while view:
-                n = os.write(self._fd, view)
-                view = view[n:]
-        except OSError as exc:
-            self.failed = f"MCAP writer gone ({exc.strerror or exc})"
-        finally:
-            view.release()
-        self._buf.clear()
+            written = os.write(self._fd, self._buf)
+        except BlockingIOError:
+            pass                                   # the writer is busy: keep it for the next tick
+        except OSError:
+            self.failed = self._writer_gone()
+            return
+        del self._buf[:written]
+        if len(self._buf) > BACKLOG_LIMIT:
+            self.failed = f"MCAP writer for {self.path} stopped reading ({len(self._buf) >> 20} MiB waiting)"
+
+    def _writer_gone(self) -> str:
+        """Why the writer process is gone, in one line (its own last line, or how it died)."""
+        try:
+            code = self.proc.wait(timeout=5.0)
+        except subprocess.TimeoutExpired:
+            return f"MCAP writer for {self.path} stopped reading"
+        text = self.proc.stderr.read().decode(errors="replace").strip().splitlines() if self.proc.stderr else []
+        if code == WRITER_FAILED and text:
+            return f"MCAP log stopped: {text[-1].removeprefix('tdc_hil.logs.writer: ')}"
+        how = f"killed by signal {-code}" if code < 0 else f"exited with status {code}"
+        return f"MCAP writer for {self.path} {how}{': ' + text[-1] if text else ''}"
 
     def close(self) -> str | None:
-        """Finish the file; returns an error text if the writer failed."""
-        self._flush()
+        """Finish the file (hand the writer what is left, close the pipe, wait for it); returns an
+        error text if the writer failed."""
+        if self.failed is None and self._buf:
+            os.set_blocking(self._fd, True)
+            try:
+                self._pipe.write(self._buf)
+                self._buf.clear()
+            except OSError:
+                self.failed = self._writer_gone()
         try:
             _, err = self.proc.communicate(timeout=60)  # closes our end of the pipe: the writer finishes
         except subprocess.TimeoutExpired:
             self.proc.kill()
             _, err = self.proc.communicate()
-        if self.proc.returncode != 0:
-            text = err.decode(errors="replace").strip().splitlines()
-            return self.failed or f"MCAP writer failed: {text[-1] if text else self.proc.returncode}"
+        except (BrokenPipeError, ValueError):
+            self.proc.wait()
+            err = b""
+        if self.failed is None and self.proc.returncode != 0:
+            text = (err or b"").decode(errors="replace").strip().splitlines()
+            if self.proc.returncode == WRITER_FAILED and text:
+                return f"MCAP log stopped: {text[-1].removeprefix('tdc_hil.logs.writer: ')}"
+            return f"MCAP writer failed: {text[-1] if text else self.proc.returncode}"
         return self.failed
 
 
@@ -257,7 +313,15 @@ def main(argv: list[str] | None = None) -> int:
     # file short: the writer finishes when its input ends
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, signal.SIG_IGN)
-    return write_from_stream(args[0], sys.stdin.buffer)
+    if hasattr(signal, "SIGXFSZ"):   # past RLIMIT_FSIZE: a write error (EFBIG) to report, not a silent death
+        signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
+    try:
+        return write_from_stream(args[0], sys.stdin.buffer)
+    except OSError as exc:
+        # the file cannot be written (disk full, size limit, I/O error): what is on disk stays readable
+        # up to the last whole chunk; say why and where in one line, for the controller to report
+        print(f"tdc_hil.logs.writer: {write_problem(exc, args[0])}", file=sys.stderr)
+        return WRITER_FAILED
 
 
 if __name__ == "__main__":

@@ -46,6 +46,7 @@ from tdc_hil.wire.embedded import EmbeddedPort, embedded_channel, open_embedded
 from tdc_hil.wire.ports import BusSpec, open_bus
 
 DriveMode = Literal["spawn", "external"]
+DRIVE_EXIT_GRACE = 2.0  # s a spawned drive has to exit on SIGTERM before it is killed
 
 
 def drive_file_for(exp: Experiment) -> DrivePlantFile:
@@ -132,10 +133,10 @@ def spawned_drive(exp: Experiment, spec: BusSpec, mode: Mode) -> Iterator[DriveH
         proc = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL)
 
         def stop() -> str:
-            if proc.poll() is None:
+            if proc.poll() is None:   # a drive that does not exit on SIGTERM (hung, stopped) is killed
                 proc.send_signal(signal.SIGTERM)
                 try:
-                    proc.wait(timeout=5.0)
+                    proc.wait(timeout=DRIVE_EXIT_GRACE)
                 except subprocess.TimeoutExpired:
                     proc.kill()
                     proc.wait()

@@ -25,7 +25,7 @@ from typing import Literal, Protocol
 import numpy as np
 
 from tdc_hil.config.experiment import Experiment, PlantConfig
-from tdc_hil.errors import BusFailure
+from tdc_hil.errors import BusFailure, LogFailure
 from tdc_hil.host import rt
 from tdc_hil.laws.base import ControlLaw, all_finite
 from tdc_hil.logs.ticks import ERROR, TickLayout
@@ -149,11 +149,13 @@ class ControllerNode:
                         break
                     for work in idle:
                         work()
-            except BusFailure as exc:
+            except (BusFailure, LogFailure) as exc:   # the bus or the log is gone: end the run, torque off
                 fault = str(exc)
             ended = clock.now()
             if on_ended is not None:
                 on_ended()
         profile.disable()
-        self.notes.extend(profile.notes)
+        # a bus that failed cannot carry the torque-off either: the fault line already says so
+        bus_gone = fault is not None and fault.startswith("bus ")
+        self.notes.extend(n for n in profile.notes if not (bus_gone and n.startswith("disable command not confirmed")))
         return LoopRecord(np.frombuffer(errors), np.frombuffer(late_s), np.frombuffer(rtt_s), start, ended, fault)

@@ -6,6 +6,7 @@ import json
 import os
 import platform
 import socket
+import tempfile
 import time
 from collections.abc import Callable
 from datetime import datetime, timezone
@@ -67,6 +68,21 @@ def run_metadata(exp: Experiment, controller: str, spec: BusSpec, mode: Mode, dr
     return meta
 
 
+def writable_directory(out: Path) -> None:
+    """``out`` exists (made if need be) and a file can be written in it; otherwise a one-line
+    :class:`UserError` before anything runs (a read-only mount or a missing permission would only show
+    when the log writer starts)."""
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise UserError(f"--out {out}: cannot create directory: {exc.strerror}") from exc
+    try:
+        with tempfile.NamedTemporaryFile(dir=out, prefix=".tdc-hil-write-test-"):
+            pass
+    except OSError as exc:
+        raise UserError(f"--out {out}: cannot write logs there: {exc.strerror}") from exc
+
+
 def run_experiment(exp: Experiment, controllers: tuple[str, ...], spec: BusSpec, mode: Mode,
                    drive: DriveMode = "spawn", *, out_dir: str | None = None, log: bool = True,
                    stop_requested: Callable[[], bool] = lambda: False, experiment_path: str = "",
@@ -76,10 +92,7 @@ def run_experiment(exp: Experiment, controllers: tuple[str, ...], spec: BusSpec,
     notes: list[str] = []
     out = Path(out_dir or DEFAULT_LOG_DIR)
     if log:
-        try:
-            out.mkdir(parents=True, exist_ok=True)
-        except OSError as exc:
-            raise UserError(f"--out {out}: cannot create directory: {exc.strerror}") from exc
+        writable_directory(out)
     for name in controllers:
         sinks: list[McapSink] = []
         started = time.time()
@@ -111,10 +124,11 @@ def run_experiment(exp: Experiment, controllers: tuple[str, ...], spec: BusSpec,
             s.metadata("summary", {"result": json.dumps(result.as_json())})
             err = s.close()
             result.mcap = s.path
-            if err is not None:
-                notes.append(err)
+            if err is not None and err != fault:
                 if fault is None:
                     fault = err
+                else:
+                    notes.append(err)
         results.append(result)
         if fault is not None:
             if fault == "interrupted":

@@ -41,8 +41,8 @@ def case_metrics(log: RunLog) -> dict[str, Any]:
             out["contact"] = contact
     if log.fault is not None:
         out["fault"] = log.fault.get("message") or log.fault.get("cause") or "fault"
-    elif log.truncated:
-        out["fault"] = f"truncated log ({log.problem})"
+    elif log.truncated or log.damaged:
+        out["fault"] = f"{'damaged' if log.damaged else 'truncated'} log ({log.problem})"
     return out
 
 def _peak(log: RunLog, name: str) -> float | None:

@@ -188,7 +188,8 @@ def completed_case(case: Case, mode: str, bus: str) -> dict[str, Any] | None:
         config = log.config
     except LogFileError:
         return None
-    if log.truncated or log.fault is not None or log.summary is None or log.ticks.shape[0] != case.ticks:
+    if log.truncated or log.damaged or log.fault is not None or log.summary is None \
+            or log.ticks.shape[0] != case.ticks:
         return None
     if case_hash(config, log.controller, log.run.get("mode", ""), log.run.get("bus", "")) != case.hash:
         return None

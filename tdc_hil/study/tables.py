@@ -67,11 +67,22 @@ def render_compare(result: dict[str, Any]) -> str:
                      fmt(r["rms_torque_nm"], ".3f"), fmt(r["peak_ivf_torque_nm"], ".3f"),
                      fmt(t["lateness_us"]["p99"], ".1f"), fmt(t["rtt_us"]["p50"], ".1f"),
                      fmt(t["rtt_us"]["p99"], ".1f"), t["lost_replies"], t["mode"],
-                     "yes" if r["truncated"] else "no"])
+                     "damaged" if r.get("damaged") else "yes" if r["truncated"] else "no"])
     out = table(headers, rows)
     if runs:
         out += "\nlogs:\n" + "\n".join(f"  {r['controller']}: {r['mcap']}" for r in runs)
     return out
+
+
+def _incomplete(info: dict[str, Any]) -> str:
+    """What an incomplete log lost, for ``info``'s ticks line."""
+    bits = []
+    if info.get("damaged"):
+        bits.append(f"damaged: {info.get('chunks_skipped', 0)} chunk(s) left out, "
+                    f"{info.get('ticks_missing', 0)} tick(s) missing")
+    if info.get("truncated"):
+        bits.append("truncated")
+    return f"   ({'; '.join(bits)}: recovered what was intact)"
 
 
 def render_info(info: dict[str, Any]) -> str:
@@ -81,7 +92,7 @@ def render_info(info: dict[str, Any]) -> str:
         f"controller  {info['controller']}   experiment {info['experiment']}   mode {info['mode']}   bus {info['bus']}",
         f"started     {info['start_time']}   seed {info['seed']}   drive pid {info['drive_pid']}",
         f"ticks       {info['ticks']} of {info['ticks_planned']} planned, {info['duration_s']:.3f} s"
-        + ("" if info["complete"] else "   (file truncated: recovered what was complete)"),
+        + ("" if info["complete"] else _incomplete(info)),
     ]
     e = TrackingError.from_json(info)
     if e.max is not None:

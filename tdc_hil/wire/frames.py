@@ -396,18 +396,18 @@ class Codec:
         """The value a frame carries; CodecError for anything that is not a valid frame of the map."""
         entry = ID_TABLE.get(arbitration_id)
         if entry is None:
-            raise CodecError(f"id 0x{arbitration_id:03X} is not in the frame map")
+            raise CodecError(f"id 0x{arbitration_id:03X} is not in the frame map", "id")
         function, node = entry
         if len(data) != DLC:
-            raise CodecError(f"{function.name} 0x{arbitration_id:03X}: dlc {len(data)}, expected {DLC}")
+            raise CodecError(f"{function.name} 0x{arbitration_id:03X}: dlc {len(data)}, expected {DLC}", "length")
         if type(data) is not bytes:
             data = bytes(data)
         if function is Function.ENCODER:
             counts, seq, status, crc = _S_ENCODER.unpack(data)
             if crc != _frame_crc(arbitration_id, data[:7]):
-                raise CodecError(f"ENCODER 0x{arbitration_id:03X}: bad crc")
+                raise CodecError(f"ENCODER 0x{arbitration_id:03X}: bad crc", "crc")
             if status & STATE_MASK > _STATE_MAX:
-                raise CodecError(f"ENCODER 0x{arbitration_id:03X}: bad state {status & STATE_MASK}")
+                raise CodecError(f"ENCODER 0x{arbitration_id:03X}: bad state {status & STATE_MASK}", "content")
             return Encoder(node, seq, counts, status)
         if function is Function.FT_FORCE:
             fx, fy, fz, seq = _S_FT.unpack(data)
@@ -418,28 +418,28 @@ class Codec:
         if function is Function.TORQUE_CMD:
             raw, seq, control, crc = _S_TORQUE.unpack(data)
             if crc != _frame_crc(arbitration_id, data[:7]):
-                raise CodecError(f"TORQUE_CMD 0x{arbitration_id:03X}: bad crc")
+                raise CodecError(f"TORQUE_CMD 0x{arbitration_id:03X}: bad crc", "crc")
             if control & ~CONTROL_MASK:
-                raise CodecError(f"TORQUE_CMD 0x{arbitration_id:03X}: unknown control bits 0x{control:02X}")
+                raise CodecError(f"TORQUE_CMD 0x{arbitration_id:03X}: unknown control bits 0x{control:02X}", "content")
             return TorqueCommand(node, seq, raw * TORQUE_SCALE.lsb, control)
         if function is Function.FAULT:
             code, state, flags, seq, detail, crc = _S_FAULT.unpack(data)
             if crc != _frame_crc(arbitration_id, data[:7]):
-                raise CodecError(f"DRIVE_FAULT 0x{arbitration_id:03X}: bad crc")
+                raise CodecError(f"DRIVE_FAULT 0x{arbitration_id:03X}: bad crc", "crc")
             if code not in _FAULT_CODES or code == FaultCode.NONE:
-                raise CodecError(f"DRIVE_FAULT 0x{arbitration_id:03X}: unknown fault code {code}")
+                raise CodecError(f"DRIVE_FAULT 0x{arbitration_id:03X}: unknown fault code {code}", "content")
             if state != DriveState.FAULT:
-                raise CodecError(f"DRIVE_FAULT 0x{arbitration_id:03X}: state {state} is not FAULT")
+                raise CodecError(f"DRIVE_FAULT 0x{arbitration_id:03X}: state {state} is not FAULT", "content")
             return DriveFault(node, code, state, flags, seq, detail)
         state, kind, version, counter, uptime, reserved, crc = _S_HEARTBEAT.unpack(data)
         if crc != _frame_crc(arbitration_id, data[:7]):
-            raise CodecError(f"HEARTBEAT 0x{arbitration_id:03X}: bad crc")
+            raise CodecError(f"HEARTBEAT 0x{arbitration_id:03X}: bad crc", "crc")
         if version != PROTOCOL_VERSION:
-            raise CodecError(f"HEARTBEAT 0x{arbitration_id:03X}: protocol version {version}, expected {PROTOCOL_VERSION}")
+            raise CodecError(f"HEARTBEAT 0x{arbitration_id:03X}: protocol version {version}, expected {PROTOCOL_VERSION}", "content")
         if state & ~(STATE_MASK | HEARTBEAT_LOCKSTEP) or state & STATE_MASK > _STATE_MAX:
-            raise CodecError(f"HEARTBEAT 0x{arbitration_id:03X}: bad state byte 0x{state:02X}")
+            raise CodecError(f"HEARTBEAT 0x{arbitration_id:03X}: bad state byte 0x{state:02X}", "content")
         if kind not in _NODE_KINDS or reserved:
-            raise CodecError(f"HEARTBEAT 0x{arbitration_id:03X}: bad node kind {kind}")
+            raise CodecError(f"HEARTBEAT 0x{arbitration_id:03X}: bad node kind {kind}", "content")
         return Heartbeat(node, state & STATE_MASK, kind, version, counter, uptime * 100,
                          bool(state & HEARTBEAT_LOCKSTEP))
 

@@ -28,6 +28,7 @@ import os
 import re
 import socket
 import time
+from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any, Protocol
@@ -178,16 +179,18 @@ class CanPort:
     """A :class:`Port` on a python-can bus, with listeners for every frame either way.
 
     udp_multicast delivers every datagram to its sender too; with ``drop_own_echo`` the port
-    discards received frames whose id it has sent itself (which also hides another sender using
-    one of our own ids -- on a bus with one master that is a bus error anyway).
+    discards a received frame that is a copy of one of the last ``ECHO_DEPTH`` frames it sent with
+    that id (its own echo), and delivers every other: a second sender on our ids stays visible.
     """
+
+    ECHO_DEPTH = 16
 
     def __init__(self, raw: can.BusABC, spec: BusSpec, drop_own_echo: bool = False) -> None:
         self._bus = raw
         self.spec = spec
         self.listeners: list[FrameListener] = []
         self._drop_own_echo = drop_own_echo
-        self._sent_ids: set[int] = set()
+        self._echoes: dict[int, deque[bytes]] = {}
         self._message = can.Message
         self.closed = False
 
@@ -203,7 +206,10 @@ class CanPort:
         except (can.CanError, OSError) as exc:
             raise BusFailure(f"bus {self.spec}: send failed: {exc}") from exc
         if self._drop_own_echo:
-            self._sent_ids.add(arbitration_id)
+            echoes = self._echoes.get(arbitration_id)
+            if echoes is None:
+                echoes = self._echoes[arbitration_id] = deque(maxlen=self.ECHO_DEPTH)
+            echoes.append(bytes(data))
         for listener in self.listeners:
             listener(ts, arbitration_id, data, True)
         return ts
@@ -231,8 +237,11 @@ class CanPort:
                 fid |= RTR_FLAG
             if msg.is_error_frame:
                 fid |= ERR_FLAG
-            if not (self._drop_own_echo and fid in self._sent_ids):
-                data = bytes(msg.data)
+            data = bytes(msg.data)
+            echoes = self._echoes.get(fid) if self._drop_own_echo else None
+            if echoes is not None and data in echoes:
+                echoes.remove(data)   # our own frame, back from the multicast group
+            else:
                 ts = msg.timestamp
                 for listener in self.listeners:
                     listener(ts, fid, data, False)

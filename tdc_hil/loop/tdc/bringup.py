@@ -31,12 +31,14 @@ class Exchange(Protocol):
     def await_reply(self, until: float) -> float | None: ...
 
 ENABLE_TRIES = 3
+LISTEN_HEARTBEATS = 2.5  # heartbeat intervals a bus is watched for a second node with our id
 REALTIME_ENABLE_TIMEOUT = 0.5  # s for the enable command's reply
 DISABLE_WAIT = {"realtime": 0.2, "lockstep": 1.0}  # s for the torque-off reply and the last frames
 
 
-def handshake(p: Exchange, timeout: float, stop_requested: Callable[[], bool]) -> None:
-    """Until the drive's heartbeat is heard; then its clock must be ours."""
+def handshake(p: Exchange, timeout: float, heartbeat_interval: float, stop_requested: Callable[[], bool]) -> None:
+    """Until the drive's heartbeat is heard; then its clock must be ours, and on a bus no second node
+    may answer for its id (heartbeats are watched for ``LISTEN_HEARTBEATS`` intervals first)."""
     clock, tracker = p.link.clock, p.tracker
     deadline = clock.now() + timeout
     while not tracker.heartbeat_seen:
@@ -48,6 +50,16 @@ def handshake(p: Exchange, timeout: float, stop_requested: Callable[[], bool]) -
         frame = p.link.recv(0.05)
         if frame is not None:
             tracker.take(frame[0], frame[1])
+    if p.link.pump is None:   # a bus: anyone may be on it
+        listen_until = clock.now() + LISTEN_HEARTBEATS * heartbeat_interval
+        while clock.now() < listen_until and tracker.conflict is None:
+            frame = p.link.recv(max(0.0, listen_until - clock.now()))
+            if frame is not None:
+                tracker.take(frame[0], frame[1])
+        if tracker.conflict is None and tracker.counters["duplicate_heartbeats"] >= 2:
+            tracker.conflict = f"node {p.nodes[0]}'s heartbeats arrive twice: two nodes with that id?"
+        if tracker.conflict is not None:
+            raise UserError(f"bus {p.link.port.spec}: refusing to enable: {tracker.conflict}")
     drive_mode = "lockstep" if tracker.drive_lockstep else "realtime"
     if drive_mode != p.mode:
         # a realtime drive under a lockstep controller integrates wall time between commands the
@@ -74,6 +86,9 @@ def enable(p: Exchange, lockstep_timeout: float) -> None:
     for _ in range(ENABLE_TRIES):
         sent = p.command_all(0.0, int(control))
         p.await_reply(sent + limit)
+        if tracker.conflict is not None:   # both answered the enable: take the torque off again, then refuse
+            disable(p)
+            raise UserError(f"bus {p.link.port.spec}: refusing to run: {tracker.conflict}")
         enc = tracker.encoder
         if enc is not None:
             if enc.status & STATE_MASK == DriveState.ENABLED:

@@ -36,24 +36,29 @@ class TdcProfile:
 
     def bring_up(self, stop_requested: Callable[[], bool]) -> None:
         runtime = self.exp.runtime
-        bringup.handshake(self, runtime.handshake_timeout, stop_requested)
+        bringup.handshake(self, runtime.handshake_timeout, self.exp.drive.heartbeat_interval, stop_requested)
         bringup.enable(self, runtime.lockstep_timeout)
 
     def command(self, torques: Any) -> float:
         """TORQUE_CMD with one seq to every axis (``torques``: a float for one joint, one per axis)."""
         self.seq = seq = (self.seq + 1) & 0xFFFF
-        self.tracker.expect(seq)
-        encode, send = self.codec.torque_command, self.link.send
-        for node, tau in zip(self.nodes, as_list(torques)):
-            send(*encode(node, seq, tau, ENABLE))
+        tracker = self.tracker
+        tracker.expect(seq)
+        encode, send, sent = self.codec.torque_command, self.link.send, tracker.sent
+        for axis, (node, tau) in enumerate(zip(self.nodes, as_list(torques))):
+            fid, data = encode(node, seq, tau, ENABLE)
+            sent(axis, seq, data)
+            send(fid, data)
         return self.link.clock.now()
 
     def command_all(self, torque: float, control: int) -> float:
         """The same torque and control word to every axis (bring-up and disable)."""
         self.seq = seq = (self.seq + 1) & 0xFFFF
         self.tracker.expect(seq)
-        for node in self.nodes:
-            self.link.send(*self.codec.torque_command(node, seq, torque, control))
+        for axis, node in enumerate(self.nodes):
+            fid, data = self.codec.torque_command(node, seq, torque, control)
+            self.tracker.sent(axis, seq, data)
+            self.link.send(fid, data)
         return self.link.clock.now()
 
     def await_reply(self, until: float) -> float | None:
@@ -61,6 +66,8 @@ class TdcProfile:
 
     def fault(self) -> str | None:
         t = self.tracker
+        if t.conflict is not None:
+            return f"id conflict on {self.link.port.spec}: {t.conflict}"
         f = t.drive_fault
         if f is not None:
             detail = (f" (position {f.detail / 1000:.3f} rad)" if f.code == FaultCode.POSITION_LIMIT

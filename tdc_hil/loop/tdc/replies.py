@@ -1,15 +1,29 @@
-"""Reply tracking for the ``tdc`` profile: every received frame sorted, the awaited ones matched to
-the command in flight by seq, the rest counted.
+"""Reply tracking for the ``tdc`` profile: every received frame checked before it is acted on, the
+awaited ones matched to the command in flight by seq, the rest counted by what they were.
 
-A reply echoes the seq of the command it answers, so the tracker tells fresh replies from late ones
-(an older seq), duplicates and replies "from the future" (a seq not yet sent: another master on the
-bus). Frames that are not replies are heartbeats and fault frames (which update the drive's state),
-commands from someone else, frames for other nodes, frames that fail their checks, and ids outside
-the map; each is counted, none is acted on beyond that.
+What is acted on, and what it must pass first:
+
+* ENCODER (the tick's positions): its CRC, a known state, and the seq of the command in flight;
+* FT_FORCE (tau_s): the seq of the command in flight, and only after that tick's encoders (the
+  drive sends them first; the F/T frames have no room for a CRC);
+* HEARTBEAT (the drive's state and clock): its CRC, version, state and kind, and a counter that
+  moves on by 1 (up to ``HEARTBEAT_GAP`` lost heartbeats) since the node's last one;
+* DRIVE_FAULT (a fault stop): its CRC, a known fault code and the FAULT state.
+
+Everything else is counted and changes nothing: ids outside the map, frames for other nodes, frames
+that fail a check (by reason: ``bad_crc``, ``bad_length``, ``bad_content``), replies late,
+duplicated or "from the future" (a seq not yet sent), F/T frames ahead of their encoders, commands
+on our ids (copies of ours, or someone else's), copies of heartbeats already heard.
+
+A second talker on our ids whose frames pass every check shows as a contradiction: two different
+replies to one seq, a heartbeat counter that jumps, two consecutive commands on our ids that we did
+not send. Each is an id conflict (``conflict`` says which, in one line): the profile ends the run.
 """
 
 from __future__ import annotations
 
+import zlib
+from array import array
 from collections import Counter
 
 from tdc_hil.errors import CodecError
@@ -24,11 +38,16 @@ from tdc_hil.wire.frames import (
     FtTorque,
     Function,
     Heartbeat,
+    TorqueCommand,
     classify,
 )
 
-COUNTER_KEYS = ("replies", "late_replies", "duplicate_replies", "future_replies", "saturated_replies", "bad_frames",
-                "unknown_frames", "foreign_frames", "foreign_commands", "heartbeats", "fault_frames")
+COUNTER_KEYS = ("replies", "late_replies", "duplicate_replies", "future_replies", "early_replies",
+                "saturated_replies", "bad_frames", "bad_crc", "bad_length", "bad_content", "unknown_frames",
+                "foreign_frames", "foreign_commands", "copied_commands", "heartbeats", "duplicate_heartbeats",
+                "fault_frames", "id_conflicts")
+HEARTBEAT_GAP = 8
+"""Heartbeats of one node that may be lost in a row before a counter jump is taken for a second node."""
 
 
 class ReplyTracker:
@@ -47,20 +66,33 @@ class ReplyTracker:
         self.drive_lockstep: bool | None = None
         self.encoder: Encoder | None = None        # the last axis's encoder of a complete reply
         self.moment: FtTorque | None = None
+        self.conflict: str | None = None           # a second talker on our ids, in one line
         # the command in flight
         self._want_seq = -1
         self._encoders: list[Encoder | None] = [None] * len(nodes)
+        self._force: FtForce | None = None
         self._missing = len(nodes)
         self._replied_seqs: set[int] = set()
         self._encoder_axis = {int(Function.ENCODER) + node: i for i, node in enumerate(nodes)}
+        self._command_axis = {int(Function.TORQUE_CMD) + node: i for i, node in enumerate(nodes)}
         self._force_id = int(Function.FT_FORCE) + sensor_node
         self._reply_ids = {*self._encoder_axis, self._force_id, int(Function.FT_TORQUE) + sensor_node}
+        # what we sent (a CRC-32 of each command by axis and seq: one seq cycle, 512 KiB an axis), to tell
+        # a copy of our own command from another master's
+        self._sent = [array("L", bytes(4 * 65536)) for _ in nodes]
+        self._foreign_seq: int | None = None
+        self._heartbeats: dict[int, tuple[int, list[bytes]]] = {}  # node -> (counter, recent payloads)
+
+    def sent(self, axis: int, seq: int, data: bytes) -> None:
+        """A command we sent on ``axis`` (so that a copy of it, heard later, is known for one)."""
+        self._sent[axis][seq & 0xFFFF] = zlib.crc32(data)
 
     def expect(self, seq: int) -> None:
         """A command with ``seq`` went out: its replies are the awaited ones from now on."""
         self._want_seq = seq
         self.reply = Reply()
         self.encoder = self.moment = None
+        self._force = None
         n = len(self.nodes)
         self._encoders = [None] * n
         self._missing = n
@@ -73,56 +105,64 @@ class ReplyTracker:
         return reply.positions is not None and reply.force is not None
 
     def take(self, fid: int, data: bytes) -> bool:
-        """Sort one received frame; True once the awaited reply is complete."""
+        """Check and sort one received frame; True once the awaited reply is complete."""
         entry = classify(fid)
         if entry is None:
             self.counters["unknown_frames"] += 1
             return False
         function, node = entry
         if fid not in self._reply_ids:
-            mine = node in self.nodes or (node == self.sensor_node and function in (Function.FT_FORCE, Function.FT_TORQUE))
+            mine = node in self.nodes or (node == self.sensor_node and function in (Function.FT_FORCE, Function.FT_TORQUE,
+                                                                                    Function.HEARTBEAT))
             if not mine:
                 self.counters["foreign_frames"] += 1
                 return False
         try:
             value = self.codec.decode(fid, data)
-        except CodecError:
+        except CodecError as exc:
             self.counters["bad_frames"] += 1
+            self.counters[f"bad_{exc.reason}" if exc.reason in ("crc", "length") else "bad_content"] += 1
             return False
         if fid in self._reply_ids:
             return self._take_reply(fid, function, value)  # type: ignore[arg-type]
-        if function is Function.TORQUE_CMD:
-            self.counters["foreign_commands"] += 1
+        if isinstance(value, TorqueCommand):
+            self._take_command(fid, data, value)
         elif isinstance(value, Heartbeat):
-            if value.node == self.nodes[-1]:
-                self.heartbeat_seen = True
-                self.drive_state = value.state
-                self.drive_lockstep = value.lockstep
-            self.counters["heartbeats"] += 1
+            self._take_heartbeat(data, value)
         elif isinstance(value, DriveFault):
             self.counters["fault_frames"] += 1
             self.drive_fault = value
             self.drive_state = value.state
         return False
 
+    # -- replies ---------------------------------------------------------------------------------
     def _take_reply(self, fid: int, function: Function, value: Encoder | FtForce | FtTorque) -> bool:
-        """A reply frame: the one awaited, or late, duplicated or from the future."""
+        """A reply frame: the one awaited, or late, duplicated, early or from the future."""
         seq = value.seq
         if seq == self._want_seq:
             axis = self._encoder_axis.get(fid)
             if axis is not None:
                 assert isinstance(value, Encoder)
-                if self._encoders[axis] is None:
+                first = self._encoders[axis]
+                if first is None:
                     self._take_encoder(value, axis)
                 else:
-                    self.counters["duplicate_replies"] += 1
+                    self._duplicate(first, value, f"ENCODER 0x{fid:03X}")
             elif fid == self._force_id:
                 assert isinstance(value, FtForce)
-                if self.reply.force is None:
+                if self._force is not None:
+                    self._duplicate(self._force, value, f"FT_FORCE 0x{fid:03X}")
+                elif self.reply.positions is None:     # the drive sends its encoders first
+                    self.counters["early_replies"] += 1
+                else:
+                    self._force = value
                     self.reply.force = (value.fx, value.fy, value.fz)
-            elif self.moment is None:
+            else:
                 assert isinstance(value, FtTorque)
-                self.moment = value
+                if self.moment is None:
+                    self.moment = value
+                else:
+                    self._duplicate(self.moment, value, f"FT_TORQUE 0x{fid:03X}")
             return self.complete
         delta = (self._want_seq - seq) & 0xFFFF
         if 0 < delta < 0x8000:
@@ -132,6 +172,13 @@ class ReplyTracker:
         else:
             self.counters["future_replies"] += 1
         return False
+
+    def _duplicate(self, first: object, again: object, what: str) -> None:
+        """A second reply to the seq in flight: a copy is harmless, a different one is a second drive."""
+        self.counters["duplicate_replies"] += 1
+        if again != first:
+            self._conflict(f"two different {what} replies to seq {self._want_seq}: a second node answers "
+                           f"for node {getattr(again, 'node', '?')}")
 
     def _take_encoder(self, value: Encoder, axis: int) -> None:
         self._encoders[axis] = value
@@ -145,6 +192,44 @@ class ReplyTracker:
             self.reply.positions = [position(e.counts) for e in self._encoders]  # type: ignore[union-attr]
             self._replied_seqs.add(value.seq)
             self.counters["replies"] += 1
+
+    # -- everything else a node may send ----------------------------------------------------------
+    def _take_command(self, fid: int, data: bytes, value: TorqueCommand) -> None:
+        """A valid command on one of our drives' ids: a copy of one of ours, or another master's."""
+        axis = self._command_axis.get(fid)
+        if axis is not None and self._sent[axis][value.seq & 0xFFFF] == zlib.crc32(data):
+            self.counters["copied_commands"] += 1
+            return
+        self.counters["foreign_commands"] += 1
+        last, self._foreign_seq = self._foreign_seq, value.seq
+        if last is not None and (value.seq - last) & 0xFFFF == 1:
+            self._conflict(f"another master commands node {value.node} (seqs {last} and {value.seq}, not ours)")
+
+    def _take_heartbeat(self, data: bytes, value: Heartbeat) -> None:
+        known = self._heartbeats.get(value.node)
+        if known is not None:
+            counter, recent = known
+            if data in recent:                          # a copy of a heartbeat already heard
+                self.counters["duplicate_heartbeats"] += 1
+                return
+            step = (value.counter - counter) & 0xFF
+            if not 0 < step <= HEARTBEAT_GAP:
+                self._conflict(f"heartbeat counter of node {value.node} went from {counter} to {value.counter}: "
+                               f"a second node with id {value.node} on the bus?")
+            recent = (recent + [data])[-4:]
+        else:
+            recent = [data]
+        self._heartbeats[value.node] = (value.counter, recent)
+        self.counters["heartbeats"] += 1
+        if value.node == self.nodes[-1]:
+            self.heartbeat_seen = True
+            self.drive_state = value.state
+            self.drive_lockstep = value.lockstep
+
+    def _conflict(self, text: str) -> None:
+        self.counters["id_conflicts"] += 1
+        if self.conflict is None:
+            self.conflict = text
 
     def frames(self) -> dict[str, int]:
         return {k: int(self.counters[k]) for k in COUNTER_KEYS}
