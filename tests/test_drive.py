@@ -234,8 +234,11 @@ def test_a_second_master_while_enabled_faults_the_drive_and_copies_do_not() -> N
 def test_a_plant_that_diverges_faults_the_drive_and_reports_its_last_state() -> None:
     sent: list[tuple[int, bytes]] = []
     clock = FakeClock()
-    # built directly (the loader refuses a plant its integrator cannot step stably): a 1e-12 kg m^2 link
-    cfg = DrivePlantFile(PlantConfig(inertia=1e-12, coulomb=0.0, viscous=10.0, gravity=0.0, spring=0.0),
+    # the configuration refuses a plant its integrator cannot step stably: made valid, then shrunk to a
+    # 1e-12 kg m^2 link behind its back, the way a plant that diverges anyway would
+    plant = PlantConfig(coulomb=0.0, viscous=10.0, gravity=0.0, spring=0.0)
+    object.__setattr__(plant, "inertia", 1e-12)
+    cfg = DrivePlantFile(plant,
                          DriveConfig(torque_limit=300.0, position_limits=(-1e30, 1e30), velocity_limit=1e30),
                          seed=3, rate_hz=1000.0)
     node = DriveNode(cfg, lambda i, d: sent.append((i, d)), clock, "lockstep")

@@ -111,7 +111,8 @@ def test_a_bus_that_fails_mid_run_is_a_bench_fault_with_every_tick_kept() -> Non
         bench.ControllerNode = original  # type: ignore[misc]
     assert result.fault is not None and "send on a closed port" in result.fault
     assert result.ticks == 41 and len(sink.rows) == 41
-    assert any("disable command not confirmed" in n for n in node.notes)
+    # the torque-off could not be sent either; the fault line says so once, no second note
+    assert not any("disable command not confirmed" in n for n in node.notes)
 
 
 def test_the_real_clock_sleeps_then_spins_to_the_deadline() -> None:
