@@ -2,12 +2,14 @@
 #   make run              create .venv, install, run the section 4 comparison (PID, AFC, TDCIVF)
 #   make test             create .venv with the test extra, run the whole suite
 #   make test-socketcan   run the SocketCAN-marked tests on a real vcan0 (native, or in a qemu VM)
+#   make lint             ruff on everything; mypy (strict) on the SocketCAN VM runner
+#   make try-virtme-ng    reproduce the evaluation of virtme-ng as the VM runner (scripts/socketcan_vm/NOTES.md)
 PYTHON ?= python3
 VENV   ?= .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 
-.PHONY: run test test-socketcan bench lint dbc clean
+.PHONY: run test test-socketcan try-virtme-ng bench lint dbc clean
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -23,14 +25,20 @@ run: $(STAMP)
 test: $(STAMP)
 	$(VENV)/bin/tdc-hil netns -- $(PY) -m pytest -q
 
+# scripts/socketcan_runner.py is the entry point of the runner package scripts/socketcan_vm/.
 test-socketcan: $(STAMP)
 	$(PYTHON) scripts/socketcan_runner.py --venv $(VENV) -- -m socketcan -q -rA tests
+
+try-virtme-ng: $(STAMP)
+	$(PY) -m pip install --quiet -e '.[test,virtme]'
+	sh scripts/try_virtme_ng.sh $(VENV)
 
 bench: $(STAMP)
 	$(VENV)/bin/tdc-hil netns -- $(PY) -m benchmarks
 
 lint: $(STAMP)
-	$(VENV)/bin/ruff check tdc_hil firmware_sim tests benchmarks
+	$(VENV)/bin/ruff check tdc_hil firmware_sim tests benchmarks scripts
+	$(VENV)/bin/mypy scripts/socketcan_vm scripts/socketcan_runner.py
 
 dbc: $(STAMP)
 	$(VENV)/bin/tdc-hil dbc -o configs/tdc_hil.dbc
