@@ -16,7 +16,6 @@ from tdc_hil.errors import UserError
 
 from .drive import ClockMode, DriveNode
 
-
 DRIVE_PRIORITY = 40  # SCHED_FIFO in realtime mode: below the controller (50), above everything else
 
 
