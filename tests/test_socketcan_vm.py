@@ -19,7 +19,7 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT / "scripts"))
 
 from socketcan_vm import apt, common, elf, guest, initramfs, kernel, vm  # noqa: E402
-from socketcan_vm.cli import main, parse_args, source_dirs  # noqa: E402
+from socketcan_vm.cli import main, parse_args, precollect, source_dirs  # noqa: E402
 
 # ------------------------------------------------------------------------------------------ helpers
 
@@ -375,3 +375,12 @@ def test_byte_compiled_folders_skip_venvs_and_hidden_ones(tmp_path: Path) -> Non
             (tmp_path / d / "x.py").write_text("")
     (tmp_path / "env1" / "pyvenv.cfg").write_text("")
     assert [d.name for d in source_dirs(tmp_path)] == ["pkg"]
+
+
+def test_precollecting_caches_the_rewritten_test_modules(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setenv("PYTHONDONTWRITEBYTECODE", "1")  # as on this machine: the host run must ignore it
+    (tmp_path / "tests").mkdir()
+    (tmp_path / "tests" / "test_x.py").write_text("def test_a() -> None:\n    assert 1 + 1 == 2\n")
+    precollect(sys.executable, ["-m", "socketcan", "tests"], tmp_path)
+    assert list((tmp_path / "tests" / "__pycache__").glob("test_x.*pytest*.pyc"))
+    assert not (tmp_path / ".pytest_cache").exists()

@@ -49,6 +49,26 @@ def byte_compile(python: str, repo: Path) -> None:
     )
 
 
+def precollect(python: str, pytest_args: Sequence[str], cwd: Path | str) -> None:
+    """Collect the tests on the host once, bytecode allowed, so pytest's assertion-rewritten test modules
+    are cached beside them: inside the VM, rewriting them took 33 s of collection instead of 11 s.
+
+    Harmless when it fails (arguments that do not suit ``--collect-only``): the VM then rewrites them.
+    """
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONDONTWRITEBYTECODE"}
+    cmd = [python, "-m", "pytest", "--collect-only", "-q", "-p", "no:cacheprovider", *pytest_args]
+    t0 = time.monotonic()
+    try:
+        p = run(cmd, timeout=120, cwd=cwd, env=env)
+    except subprocess.TimeoutExpired:
+        say("collecting the tests on the host timed out; continuing")
+        return
+    say(
+        f"collected the tests on the host in {time.monotonic() - t0:.1f} s (pytest's rewritten modules cached)"
+        f"{'' if p.returncode == 0 else f' (pytest --collect-only status {p.returncode}; the VM will say why)'}"
+    )
+
+
 def parse_args(argv: Sequence[str]) -> argparse.Namespace:
     ap = argparse.ArgumentParser(
         prog="socketcan_runner.py",
@@ -82,6 +102,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             return run_native(python, pytest_args, timeout)
         say(f"host kernel {os.uname().release}: {'--force-vm given' if ok else why}; using a qemu VM")
         byte_compile(python, REPO)
+        precollect(python, pytest_args, os.getcwd())
         return run_vm(python, venv, pytest_args, timeout, ns.kernel)
     except Unavailable as e:
         say(f"FAILED: SocketCAN could not be obtained: {e}")
