@@ -364,8 +364,8 @@ def test_lockstep_cycle_equals_the_tdc_drive_tick_for_tick() -> None:
     codec = Codec()
     b.enable()
     torques = [60.0 * math.sin(k / 50.0) + 25.0 for k in range(600)]
-    # the tdc drive starts from rest too: its three enable ticks with zero torque
-    for seq in range(1, 4):
+    # the tdc drive starts from rest too: its three enable ticks with zero torque (seq 0 introduces the master)
+    for seq in range(0, 4):
         tdc.handle_frame(*codec.torque_command(1, seq, 0.0, Control.ENABLE))
     tdc_sent.clear()
     counts_cia, counts_tdc, fy_cia, fy_tdc = [], [], [], []

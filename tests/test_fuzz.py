@@ -17,10 +17,14 @@ from tdc_hil.wire.frames import (
     Codec,
     Control,
     DriveFault,
+    DriveState,
     Encoder,
+    FaultCode,
     FtForce,
     Heartbeat,
+    NodeKind,
     TorqueCommand,
+    crc8,
 )
 
 codec = Codec()
@@ -70,13 +74,29 @@ def test_ft_round_trip(node: int, seq: int, fx: float, fy: float, fz: float) -> 
 
 
 @settings(max_examples=300, deadline=None)
-@given(st.integers(1, 15), st.integers(0, 0xFFFF), st.integers(0, 2), st.integers(0, 255), seqs,
-       st.integers(-32768, 32767), st.integers(0, 255), st.integers(0, 2**32 - 1))
-def test_fault_and_heartbeat_round_trip(node, code, state, flags, seq, detail, counter, uptime) -> None:  # type: ignore[no-untyped-def]
-    assert codec.decode(*codec.fault(node, code, state, flags, seq, detail)) == DriveFault(node, code, state, flags,
-                                                                                           seq, detail)
-    hb = codec.decode(*codec.heartbeat(node, state, 1, counter, uptime))
-    assert isinstance(hb, Heartbeat) and (hb.counter, hb.uptime_ms) == (counter, uptime)
+@given(st.integers(1, 15), st.sampled_from([c for c in FaultCode if c]), st.integers(0, 255), seqs,
+       st.integers(-32768, 32767), st.integers(0, 255), st.integers(0, 2), st.sampled_from(list(NodeKind)),
+       st.integers(0, 0xFFFF * 100 + 99))
+def test_fault_and_heartbeat_round_trip(node, code, flags, seq, detail, counter, state, kind, uptime) -> None:  # type: ignore[no-untyped-def]
+    fault = DriveFault(node, int(code), int(DriveState.FAULT), flags, seq, detail)
+    assert codec.decode(*codec.fault(node, int(code), int(DriveState.FAULT), flags, seq, detail)) == fault
+    hb = codec.decode(*codec.heartbeat(node, state, int(kind), counter, uptime))
+    assert isinstance(hb, Heartbeat) and (hb.counter, hb.uptime_ms, hb.kind) == (counter, uptime // 100 * 100, kind)
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.integers(1, 15), st.integers(0, 255), st.integers(0, 255), st.binary(min_size=7, max_size=7))
+def test_fault_and_heartbeat_frames_that_are_not_the_drives_never_decode(node, code, state, head) -> None:  # type: ignore[no-untyped-def]
+    """Valid-CRC frames with an unknown fault code, a state other than FAULT, or a heartbeat that is
+    not protocol 3 with a known kind and state: CodecError with a reason, never a value."""
+    fid = 0x080 + node
+    data = bytes([code, state]) + head[2:] + bytes([crc8(fid.to_bytes(2, "little") + bytes([code, state]) + head[2:])])
+    try:
+        value = codec.decode(fid, data)
+    except CodecError as exc:
+        assert exc.reason in ("crc", "content")
+    else:
+        assert value.code in {int(c) for c in FaultCode} and value.state == DriveState.FAULT
 
 
 json_like = st.recursive(

@@ -251,7 +251,7 @@ def test_a_plant_the_drive_cannot_step_is_refused_at_load_time() -> None:
 def test_interrupts_end_with_128_plus_the_signal_and_a_finished_log(tmp_path: Path) -> None:
     for sig, status in ((signal.SIGINT, 130), (signal.SIGTERM, 143)):
         proc = subprocess.Popen([PY, "-m", "tdc_hil", "run", "-e", str(S4), "-c", "pid", "--mode", "realtime",
-                                 "--set", "experiment.duration=30", "--out", str(tmp_path / sig.name)],
+                                 "--set", "experiment.duration=30", *STALL_TOLERANT, "--out", str(tmp_path / sig.name)],
                                 cwd=ROOT, stderr=subprocess.PIPE, text=True)
         time.sleep(3)
         proc.send_signal(sig)

@@ -314,6 +314,7 @@ def test_the_drive_does_not_see_the_actuators_saturation() -> None:
     sent: list[tuple[int, bytes]] = []
     cfg = DrivePlantFile(PlantConfig(gravity=0.0, spring=0.0, actuator_saturation=30.0), DriveConfig(), 1, 1000.0)
     node = DriveNode(cfg, lambda i, d: sent.append((i, d)), lambda: 0.0, "lockstep")
+    node.handle_frame(*codec.torque_command(node.node, 0, 0.0, Control.NONE))   # the master introduces itself
     for seq in range(1, 101):
         node.handle_frame(*codec.torque_command(node.node, seq, 100.0, Control.ENABLE))
     encoders = [r for r in (codec.decode(i, d) for i, d in sent) if isinstance(r, Encoder)]

@@ -46,7 +46,9 @@ def test_six_seconds_is_exactly_6000_ticks_and_every_frame(logs: dict[str, str])
     rx = [x for x in frames if x.decoded_message.header.frame_id == "rx"]
     assert set(directions) == {"tx", "rx"}
     # every command (6000 ticks + enable + disable) and its three replies, plus heartbeats
-    assert len([x for x in tx if x.decoded_message.id == 0x201]) == 6002
+    # the introduction (not answered: a drive acts on a new master's second command), the enable, 6000
+    # ticks and the torque-off
+    assert len([x for x in tx if x.decoded_message.id == 0x201]) == 1 + 6002
     assert len([x for x in rx if x.decoded_message.id == 0x181]) == 6002
     assert len([x for x in rx if x.decoded_message.id in (0x290, 0x310)]) == 2 * 6002
     assert counts["/can/frames"] == len(frames)
@@ -116,7 +118,7 @@ def test_offline_replay_reproduces_the_torques_bit_for_bit(logs: dict[str, str])
 
 def test_replay_onto_a_virtual_bus_keeps_the_timing(logs: dict[str, str]) -> None:
     out = cli_json("replay", logs["pid"], "--bus", UDP, "--direction", "tx", "--speed", "1", isolated=True)
-    assert out["frames_sent"] == 6002 + 0 and out["loops"] == 1
+    assert out["frames_sent"] == 1 + 6002 and out["loops"] == 1   # every TORQUE_CMD of the log
     assert out["lateness_us"]["p50"] is not None
 
 
