@@ -23,7 +23,9 @@ commands, the second acted on: a single frame that happens to pass every check (
 flood of random frames) can neither enable the drive nor set its torque. A second stream of valid
 commands while enabled (two masters, or two controllers on one node id) is a fault of its own
 (ID_CONFLICT). No command for ``watchdog_periods`` periods
-(realtime) or ``max(watchdog_periods * period, lockstep_watchdog)`` (lockstep) -> FAULT(WATCHDOG),
+(realtime) or ``max(watchdog_periods * period, LOCKSTEP_WATCHDOG)`` (lockstep; a drive that only runs
+when the controller calls it, the embedded lockstep bench's, has none: it cannot outlive its
+controller, and a wall-clock watchdog there would trip on the host's stalls) -> FAULT(WATCHDOG),
 torque off; leaving the software position limits while enabled -> FAULT(POSITION_LIMIT); a plant
 whose state leaves what the encoder can report (non-finite, off its scale) -> FAULT(DIVERGED). FAULT
 sends a DRIVE_FAULT frame and stays until a command with FAULT_RESET; the node keeps running.
@@ -66,7 +68,7 @@ from .sensors import EncoderModel, FtSensorModel
 
 ClockMode = Literal["realtime", "lockstep"]
 SEQ_WINDOW = 32  # commands a master's seq may jump ahead (the ones lost in between are counted)
-LOCKSTEP_WATCHDOG = 0.5  # s: a lockstep controller may be slow, but not this slow
+LOCKSTEP_WATCHDOG = 2.0  # s: a lockstep controller may be slow (a loaded host stalls it), but not this slow
 
 
 class Event(enum.Enum):
@@ -106,8 +108,9 @@ class DriveNode:
     """The drive's protocol and safety logic; the bus and the clock are passed in."""
 
     def __init__(self, cfg: DrivePlantFile, send: Callable[[int, bytes], object],
-                 clock: Callable[[], float], mode: ClockMode = "lockstep") -> None:
+                 clock: Callable[[], float], mode: ClockMode = "lockstep", watchdog: bool = True) -> None:
         self.cfg = cfg
+        self.watchdog = watchdog
         self.send = send
         self.clock = clock
         self.mode = mode
@@ -142,10 +145,17 @@ class DriveNode:
         self.fault_code = FaultCode.NONE
         self.last_seq: int | None = None
         self._heard: int | None = None           # the last command heard (acted on or not)
+        self._commanded = False                  # a command acted on since the last poll
         self._candidate: int | None = None       # enabled: the last command of another stream
         self.diverged = False
         self._last_counts = [0] * self.axes
         self.encoder_range = (INT32[1] - 1) * self.codec.rad_per_count
+        # the settings the hot path reads every command
+        self._torque_limit = d.torque_limit
+        self._brake_when_disabled = d.brake_when_disabled
+        self._position_limits = d.position_limits
+        self._velocity_limit = d.velocity_limit
+        self._heartbeat_interval = d.heartbeat_interval
         self.last_command_time: float | None = None
         self.applied_torque: Any = 0.0 if self.axes == 1 else [0.0] * self.axes
         self.flags = 0
@@ -183,20 +193,18 @@ class DriveNode:
     # -- frames in ---------------------------------------------------------------------------
     def handle_frame(self, arbitration_id: int, data: bytes) -> None:
         """One frame from the bus. Nothing a frame carries can raise out of here."""
-        entry = classify(arbitration_id)
-        if entry is None:
-            self.counters.unknown_frames += 1
-            return
         axis = self.cmd_axis.get(arbitration_id)
         if axis is None:
-            self.counters.foreign_frames += 1
+            if classify(arbitration_id) is None:
+                self.counters.unknown_frames += 1
+            else:
+                self.counters.foreign_frames += 1
             return
         try:
-            cmd = self.codec.decode(arbitration_id, data)
+            cmd = self.codec.decode_command(arbitration_id, data)
         except CodecError:
             self.counters.bad_frames += 1
             return
-        assert isinstance(cmd, TorqueCommand)
         if self.axes == 1:
             self.on_command((cmd,))
         else:
@@ -260,6 +268,7 @@ class DriveNode:
         if not self._accept(cmd.seq):
             return
         self.counters.commands += 1
+        self._commanded = True
         # 1. how long the previous torque was applied (the only place the clocks differ)
         if self.mode == "lockstep" or self.last_command_time is None:
             dt = self.period
@@ -276,14 +285,13 @@ class DriveNode:
             self._fire(Event.RESET)
             self.fault_code = FaultCode.NONE
             self.flags &= ~WATCHDOG_FLAG
-        if all(ctl & ENABLE for ctl in controls):
-            self._fire(Event.ENABLE)
-        else:
-            self._fire(Event.DISABLE)
+        enable = all(ctl & ENABLE for ctl in controls)
+        if enable is not (self.state is DriveState.ENABLED):   # ENABLED and asked to stay so: no transition
+            self._fire(Event.ENABLE if enable else Event.DISABLE)
         # 3. the torque to apply, saturated per axis
         self.flags &= ~SATURATED
         enabled = self.state is DriveState.ENABLED
-        limit = self.cfg.drive.torque_limit
+        limit = self._torque_limit
         held = self.applied_torque if self.axes > 1 else (self.applied_torque,)
         torques = []
         for axis, c in enumerate(cmds):
@@ -295,7 +303,7 @@ class DriveNode:
                     self.flags |= SATURATED
                     self.counters.saturated += 1
             torques.append(torque)
-        brake = not enabled and self.cfg.drive.brake_when_disabled
+        brake = not enabled and self._brake_when_disabled
         # 4. physics (a plant that diverged is not stepped again: it has no state left to step)
         if self.axes == 1:
             self.applied_torque = torques[0]
@@ -312,14 +320,14 @@ class DriveNode:
             self.fault(FaultCode.DIVERGED)
         # 5. limits: position, then speed (a drive trips on overspeed long before a runaway arm
         #    reaches its position limits: the trip that matters after a controller stall)
-        lo, hi = self.cfg.drive.position_limits
+        lo, hi = self._position_limits
         if enabled and not self.diverged:
             for pos in positions:
                 if not lo <= pos <= hi:
                     self.fault(FaultCode.POSITION_LIMIT, int(round(pos * 1000)))
                     break
             else:
-                vmax = self.cfg.drive.velocity_limit
+                vmax = self._velocity_limit
                 velocities = (self.plant.velocity,) if self.axes == 1 else self.plant.velocity.tolist()
                 for vel in velocities:
                     if not -vmax <= vel <= vmax:
@@ -333,10 +341,10 @@ class DriveNode:
         if self.mode == "lockstep":
             if self.counters.commands % self.commands_per_heartbeat == 0:
                 self.heartbeat()
-            self.next_heartbeat = now + self.cfg.drive.heartbeat_interval
+            self.next_heartbeat = now + self._heartbeat_interval
 
     def _status(self) -> int:
-        brake = self.state is not DriveState.ENABLED and self.cfg.drive.brake_when_disabled
+        brake = self.state is not DriveState.ENABLED and self._brake_when_disabled
         return int(self.state) | self.flags | (BRAKE if brake else 0)
 
     def _reply(self, seq: int, now: float, positions: Any) -> None:
@@ -401,6 +409,11 @@ class DriveNode:
         while self._pending and self._pending[0][0] <= now:
             _, _, fid, data = heapq.heappop(self._pending)
             self.send(fid, data)
+        # lockstep: a command handled since the last poll proves the master there and keeps the
+        # heartbeats on the simulated clock, however long this process itself took to get here
+        commanded, self._commanded = self._commanded, False
+        if self.mode == "lockstep" and commanded:
+            return
         self._watchdog(now)
         if now >= self.next_heartbeat:
             self.heartbeat()
@@ -413,7 +426,7 @@ class DriveNode:
         cooperatively serviced drive polls when it is next called; a drive that was itself stopped
         finds, when it runs again, commands that waited in its queue); from then on, torque off, so
         a command that comes after the expiry never resumes the old torque."""
-        if (self.state is DriveState.ENABLED and self.last_command_time is not None
+        if (self.watchdog and self.state is DriveState.ENABLED and self.last_command_time is not None
                 and now - self.last_command_time > self.watchdog_timeout):
             if self.mode == "realtime":
                 held = self.applied_torque if self.axes == 1 else np.asarray(self.applied_torque)

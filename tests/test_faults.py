@@ -77,9 +77,9 @@ def _external_drive(tmp_path: Path, extra: str, body: str) -> subprocess.Complet
 
 
 def test_controller_killed_mid_run_watchdog_then_reset_and_new_run(tmp_path: Path) -> None:
-    listen = (f"{sys.executable} {ROOT}/tests/bus_listener.py {UDP} 9 {tmp_path}/frames.json & L=$!; sleep 0.5; ")
+    listen = (f"{sys.executable} {ROOT}/tests/bus_listener.py {UDP} 12 {tmp_path}/frames.json & L=$!; sleep 0.5; ")
     run = (f"{sys.executable} -m tdc_hil run -e {S4} -c pid --bus {UDP} --mode lockstep --drive external "
-           f"--set experiment.duration=60 --no-log > /dev/null 2>&1 & C=$!; sleep 2.5; kill -KILL $C; sleep 0.5; ")
+           f"--set experiment.duration=60 --no-log > /dev/null 2>&1 & C=$!; sleep 2.5; kill -KILL $C; sleep 2.5; ")
     again = (f"{sys.executable} -m tdc_hil run -e {S4} -c pid --bus {UDP} --mode lockstep --drive external "
              f"--set experiment.duration=1 --no-log --json > {tmp_path}/second.json 2> {tmp_path}/second.err; wait $L")
     proc = _external_drive(tmp_path, "", listen + run + again)
@@ -92,9 +92,9 @@ def test_controller_killed_mid_run_watchdog_then_reset_and_new_run(tmp_path: Pat
     frames = json.loads((tmp_path / "frames.json").read_text())
     fault_at = next(t for t, fid, data in frames if fid == 0x081)
     last_cmd = max(t for t, fid, data in frames if fid == 0x201 and t < fault_at)
-    # lockstep watchdog: max(100 periods, 0.5 s) = 0.5 s; it must not fire early, and fires within a
+    # lockstep watchdog: max(100 periods, 2 s) = 2 s; it must not fire early, and fires within a
     # wide margin (a loaded machine delays any process by tens of milliseconds)
-    assert 0.49 <= fault_at - last_cmd <= 1.5, fault_at - last_cmd
+    assert 1.99 <= fault_at - last_cmd <= 3.5, fault_at - last_cmd
 
 
 def test_lost_replies_are_held_and_counted(tmp_path: Path) -> None:

@@ -20,7 +20,7 @@ from tdc_hil.logs.reader import read_log
 pytestmark = pytest.mark.multiprocess
 UDP = "udp_multicast:239.74.163.9"
 PY = sys.executable
-# lockstep over a bus still has the drive's wall-clock watchdog (0.5 s): a loaded host must not trip it
+# lockstep over a bus still has the drive's wall-clock watchdog (2 s): a loaded host must not trip it
 PATIENT = ["--set", "drive.watchdog_periods=5000"]
 
 

@@ -33,7 +33,6 @@ from tdc_hil.config.schema import to_plain
 from tdc_hil.errors import BenchFault, BenchTimeout, UserError
 from tdc_hil.host import procfs, rt
 from tdc_hil.laws import ControlLaw, make_law
-from tdc_hil.logs.metrics import TrackingError, error_unit
 from tdc_hil.logs.writer import McapSink
 from tdc_hil.loop.clock import Clock, PerfClock
 from tdc_hil.loop.controller import ControllerNode, Mode, TickSink
@@ -87,7 +86,10 @@ def embedded_drive(exp: Experiment, mode: Mode, clock: Clock,
     channel = embedded_channel()
     ctl = open_embedded(channel)
     drv = open_embedded(channel)
-    node = DriveNode(drive_file_for(exp), drv.send, clock.now, mode)
+    # a lockstep drive that only runs when the controller calls it needs no wall-clock watchdog (it
+    # cannot outlive its controller); on a simulated clock the watchdog is exact and stays
+    node = DriveNode(drive_file_for(exp), drv.send, clock.now, mode,
+                     watchdog=threaded or mode == "realtime")
     loop = DriveLoop(drv, node)
     pump: Callable[[], None] | None = None
     thread = None
@@ -246,15 +248,15 @@ def _run(exp: Experiment, law: ControlLaw, link: Link, mode: Mode, handle: Drive
     after = [procfs.cpu_seconds(p) if p else None for p in pids]
     notes.extend(node.notes)
     frames = profile.frames()
-    n = record.error.shape[0]
+    n = record.figures.ticks
     ticks = max(n, 1)
     per_tick = [None if a is None or b is None else round((a - b) / ticks * 1e6, 2) for a, b in zip(after, before)]
     cpu_per_tick = CpuPerTick(round(cpu / ticks * 1e6, 2), per_tick[0] if other else None, per_tick[1])
-    timing = timing_of(n, record.lateness, record.rtt, record.ended - record.started, exp.period,
-                       mode == "realtime", frames["late_replies"])
+    timing = timing_of(record.figures, record.ended - record.started, exp.period, mode == "realtime",
+                       frames["late_replies"], record.lost_while_stalled)
     return RunResult(
         controller=law.name, experiment=exp.experiment.name, mode=mode, bus=bus, ticks=n,
-        tracking=TrackingError.of(record.error, error_unit(law.name)),
+        tracking=record.figures.abs_error,
         timing=dataclasses.replace(timing, cpu_us_per_tick=cpu_per_tick),
         bus_load=bus_load(meter, n, exp.experiment.rate_hz, mode, record.ended - record.started),
         frames=frames, drive_pid=handle.pid, fault=record.fault), node

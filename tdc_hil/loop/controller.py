@@ -17,23 +17,22 @@ returned with the fault's one line, every finished tick already handed to the si
 from __future__ import annotations
 
 import math
-from array import array
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Literal, Protocol
-
-import numpy as np
 
 from tdc_hil.config.experiment import Experiment, PlantConfig
 from tdc_hil.errors import BusFailure, LogFailure
 from tdc_hil.host import rt
 from tdc_hil.laws.base import ControlLaw, all_finite
+from tdc_hil.logs.metrics import RunFigures, RunningFigures, error_unit
 from tdc_hil.logs.ticks import ERROR, TickLayout
 from tdc_hil.loop.clock import Clock
 from tdc_hil.loop.measure import MeasurementSource
 from tdc_hil.loop.profile import DriveProfile
 
 Mode = Literal["realtime", "lockstep"]
+STALL_FRACTION = 0.5  # of a period: a controller this late at a tick, or in its wait, was stalled itself
 
 
 class TickSink(Protocol):
@@ -50,14 +49,13 @@ class NullSink:
 
 @dataclass
 class LoopRecord:
-    """What the summary needs of the ticks run, compactly (the full rows went to the sink)."""
+    """What the summary needs of the ticks run, in bounded memory (the full rows went to the sink)."""
 
-    error: np.ndarray
-    lateness: np.ndarray
-    rtt: np.ndarray
+    figures: RunFigures
     started: float       # clock time of the first deadline
     ended: float         # clock time the last tick ended
     fault: str | None    # one line, "interrupted", or None for a run that finished
+    lost_while_stalled: int = 0   # replies missed on ticks where the controller itself was stalled
 
 
 class ControllerNode:
@@ -90,12 +88,15 @@ class ControllerNode:
         period = exp.period
         reply_timeout = exp.runtime.reply_timeout if realtime else exp.runtime.lockstep_timeout
         max_missed = exp.max_missed_replies
-        errors, late_s, rtt_s = array("d"), array("d"), array("d")
+        figures = RunningFigures(period, error_unit(law.name))
+        add = figures.add
+        stall = STALL_FRACTION * period
+        lost_while_stalled = 0
         error_at = self.layout.index(ERROR)
         row = self.layout.row
         measure = MeasurementSource(self.joints, self.lever_arm)
         sink = self.sink
-        idle = tuple(self.idle_work)
+        idle = (*self.idle_work, figures.fold)
         fault: str | None = None
         missed_in_row = 0
         with rt.gc_held():
@@ -131,11 +132,13 @@ class ControllerNode:
                         rtt = math.nan
                         stale = True
                         missed_in_row += 1
+                        # the controller's own stall, or the drive's? late at the tick, or woken late from
+                        # the wait: the controller was not there to take the reply in time
+                        if lateness > stall or clock.now() - (sent + reply_timeout) > stall:
+                            lost_while_stalled += 1
                     measure.update(reply)
                     values = row(k, t, m, law, torque, lateness, rtt, profile.seq)
-                    errors.append(values[error_at])
-                    late_s.append(lateness)
-                    rtt_s.append(rtt)
+                    add(values[error_at], lateness, rtt)
                     sink.tick(values)
                     fault = profile.fault()
                     if fault is not None:
@@ -158,4 +161,4 @@ class ControllerNode:
         # a bus that failed cannot carry the torque-off either: the fault line already says so
         bus_gone = fault is not None and fault.startswith("bus ")
         self.notes.extend(n for n in profile.notes if not (bus_gone and n.startswith("disable command not confirmed")))
-        return LoopRecord(np.frombuffer(errors), np.frombuffer(late_s), np.frombuffer(rtt_s), start, ended, fault)
+        return LoopRecord(figures.finish(realtime), start, ended, fault, lost_while_stalled)

@@ -5,9 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Any
 
-import numpy as np
-
-from tdc_hil.logs.metrics import Percentiles, TrackingError
+from tdc_hil.logs.metrics import Percentiles, RunFigures, TrackingError
 
 
 @dataclass(frozen=True)
@@ -38,13 +36,20 @@ class Timing:
     wall_s: float
     realtime_factor: float
     cpu_us_per_tick: CpuPerTick | None = None
+    lost_while_stalled: int = 0
+    """Of the missed replies, those on ticks where the controller itself was stalled (late at the tick,
+    or woken late from its wait): the host's stall of the controller, not the drive's lateness."""
+    exact_percentiles: bool = True
 
     def as_json(self) -> dict[str, Any]:
         out: dict[str, Any] = {
             "rate_hz": self.rate_hz, "lateness_us": self.lateness_us.as_json(), "rtt_us": self.rtt_us.as_json(),
             "missed_deadlines": self.missed_deadlines, "late_replies": self.late_replies,
-            "lost_replies": self.lost_replies, "wall_s": self.wall_s, "realtime_factor": self.realtime_factor,
+            "lost_replies": self.lost_replies, "lost_while_stalled": self.lost_while_stalled,
+            "wall_s": self.wall_s, "realtime_factor": self.realtime_factor,
         }
+        if not self.exact_percentiles:
+            out["percentiles"] = "log histogram, 0.05 %"
         if self.cpu_us_per_tick is not None:
             out["cpu_us_per_tick"] = self.cpu_us_per_tick.as_json()
         return out
@@ -97,25 +102,26 @@ class RunResult:
         return out
 
 
-def timing_of(error_count: int, lateness: np.ndarray, rtt: np.ndarray, wall: float, period: float, realtime: bool,
-              late_replies: int) -> Timing:
-    """The timing figures of a run from its per-tick lateness and rtt (s) and its wall time."""
-    n = error_count
+def timing_of(figures: RunFigures, wall: float, period: float, realtime: bool, late_replies: int,
+              lost_while_stalled: int = 0) -> Timing:
+    """The timing figures of a run from its summarised ticks and its wall time."""
+    n = figures.ticks
     wall = max(wall, 1e-9)
     if realtime and n > 1:
         # tick k started at start + k L + lateness_k
-        span = (n - 1) * period + lateness[-1] - lateness[0]
+        span = (n - 1) * period + figures.last_lateness - figures.first_lateness
         rate = (n - 1) / span
     else:
         rate = n / wall
-    missed = int(np.isnan(rtt).sum())
     return Timing(
         rate_hz=round(float(rate), 3),
-        lateness_us=Percentiles.of(lateness) if realtime else Percentiles(),
-        rtt_us=Percentiles.of(rtt),
-        missed_deadlines=int((lateness >= period).sum()) if realtime else 0,
+        lateness_us=figures.lateness_us,
+        rtt_us=figures.rtt_us,
+        missed_deadlines=figures.missed_deadlines,
         late_replies=late_replies,
-        lost_replies=max(0, missed - late_replies),
+        lost_replies=max(0, figures.lost - late_replies),
         wall_s=round(wall, 4),
         realtime_factor=round(n * period / wall, 3),
+        lost_while_stalled=lost_while_stalled,
+        exact_percentiles=figures.exact,
     )

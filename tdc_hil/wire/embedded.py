@@ -63,13 +63,16 @@ class EmbeddedPort:
         return ts
 
     def recv(self, timeout: float | None) -> Frame | None:
-        try:
-            if timeout == 0.0:
-                frame = self._inbox.get_nowait()
-            else:
-                frame = self._inbox.get(True, timeout)
-        except queue.Empty:
-            return None
+        inbox = self._inbox
+        if timeout == 0.0:
+            if inbox.empty():      # no exception for an empty inbox: the lockstep pump asks twice a tick
+                return None
+            frame = inbox.get_nowait()
+        else:
+            try:
+                frame = inbox.get(True, timeout)
+            except queue.Empty:
+                return None
         for listener in self.listeners:
             listener(frame[2], frame[0], frame[1], False)
         return frame

@@ -48,6 +48,7 @@ from __future__ import annotations
 import enum
 import math
 import struct
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import NamedTuple
 
@@ -229,7 +230,6 @@ _S_ENCODER = LAYOUTS[Function.ENCODER].struct
 _S_TORQUE = LAYOUTS[Function.TORQUE_CMD].struct
 _S_FT = LAYOUTS[Function.FT_FORCE].struct  # FT_TORQUE has the same shape
 _S_HEARTBEAT = LAYOUTS[Function.HEARTBEAT].struct
-_S_HEAD7 = struct.Struct("<H7s")
 _FAULT_CODES = frozenset(int(c) for c in FaultCode)
 _NODE_KINDS = frozenset(int(k) for k in NodeKind)
 
@@ -246,6 +246,8 @@ def _crc8_table(poly: int = 0x1D) -> bytes:
 
 
 _CRC_TABLE = _crc8_table()
+# two bytes a step: _CRC_PAIRS[(u << 8) | b] = T[T[u] ^ b], u = the state xor the first byte (64 KiB)
+_CRC_PAIRS = bytes(_CRC_TABLE[_CRC_TABLE[u] ^ b] for u in range(256) for b in range(256))
 
 
 def crc8(data: bytes) -> int:
@@ -257,8 +259,20 @@ def crc8(data: bytes) -> int:
     return c ^ 0xFF
 
 
+_ID_CRC: dict[int, int] = {}
+
+
 def _frame_crc(arbitration_id: int, head7: bytes) -> int:
-    return crc8(_S_HEAD7.pack(arbitration_id, head7))
+    """:func:`crc8` of the id (2 bytes, little-endian) and ``head7``: the id's part once per id, the
+    payload two bytes a table lookup (this runs for every frame, both ways)."""
+    c = _ID_CRC.get(arbitration_id)
+    if c is None:
+        c = _ID_CRC[arbitration_id] = _CRC_PAIRS[((0xFF ^ (arbitration_id & 0xFF)) << 8) | ((arbitration_id >> 8) & 0xFF)]
+    pairs = _CRC_PAIRS
+    c = pairs[((c ^ head7[0]) << 8) | head7[1]]
+    c = pairs[((c ^ head7[2]) << 8) | head7[3]]
+    c = pairs[((c ^ head7[4]) << 8) | head7[5]]
+    return _CRC_TABLE[c ^ head7[6]] ^ 0xFF
 
 
 # ----------------------------------------------------------------------------- decoded values
@@ -397,51 +411,83 @@ class Codec:
         entry = ID_TABLE.get(arbitration_id)
         if entry is None:
             raise CodecError(f"id 0x{arbitration_id:03X} is not in the frame map", "id")
-        function, node = entry
+        return self.decoder(entry[0])(arbitration_id, data)
+
+    def decoder(self, function: Function) -> Callable[[int, bytes], Decoded]:
+        """The decoder of one function's frames (for a receiver that has already sorted them by id)."""
+        decoders: dict[Function, Callable[[int, bytes], Decoded]] = {
+            Function.ENCODER: self.decode_encoder, Function.FT_FORCE: self.decode_force,
+            Function.FT_TORQUE: self.decode_moment, Function.TORQUE_CMD: self.decode_command,
+            Function.FAULT: self.decode_fault, Function.HEARTBEAT: self.decode_heartbeat}
+        return decoders[function]
+
+    def decode_encoder(self, fid: int, data: bytes) -> Encoder:
         if len(data) != DLC:
-            raise CodecError(f"{function.name} 0x{arbitration_id:03X}: dlc {len(data)}, expected {DLC}", "length")
-        if type(data) is not bytes:
-            data = bytes(data)
-        if function is Function.ENCODER:
-            counts, seq, status, crc = _S_ENCODER.unpack(data)
-            if crc != _frame_crc(arbitration_id, data[:7]):
-                raise CodecError(f"ENCODER 0x{arbitration_id:03X}: bad crc", "crc")
-            if status & STATE_MASK > _STATE_MAX:
-                raise CodecError(f"ENCODER 0x{arbitration_id:03X}: bad state {status & STATE_MASK}", "content")
-            return Encoder(node, seq, counts, status)
-        if function is Function.FT_FORCE:
-            fx, fy, fz, seq = _S_FT.unpack(data)
-            return FtForce(node, seq, fx * FORCE_SCALE.lsb, fy * FORCE_SCALE.lsb, fz * FORCE_SCALE.lsb)
-        if function is Function.FT_TORQUE:
-            mx, my, mz, seq = _S_FT.unpack(data)
-            return FtTorque(node, seq, mx * MOMENT_SCALE.lsb, my * MOMENT_SCALE.lsb, mz * MOMENT_SCALE.lsb)
-        if function is Function.TORQUE_CMD:
-            raw, seq, control, crc = _S_TORQUE.unpack(data)
-            if crc != _frame_crc(arbitration_id, data[:7]):
-                raise CodecError(f"TORQUE_CMD 0x{arbitration_id:03X}: bad crc", "crc")
-            if control & ~CONTROL_MASK:
-                raise CodecError(f"TORQUE_CMD 0x{arbitration_id:03X}: unknown control bits 0x{control:02X}", "content")
-            return TorqueCommand(node, seq, raw * TORQUE_SCALE.lsb, control)
-        if function is Function.FAULT:
-            code, state, flags, seq, detail, crc = _S_FAULT.unpack(data)
-            if crc != _frame_crc(arbitration_id, data[:7]):
-                raise CodecError(f"DRIVE_FAULT 0x{arbitration_id:03X}: bad crc", "crc")
-            if code not in _FAULT_CODES or code == FaultCode.NONE:
-                raise CodecError(f"DRIVE_FAULT 0x{arbitration_id:03X}: unknown fault code {code}", "content")
-            if state != DriveState.FAULT:
-                raise CodecError(f"DRIVE_FAULT 0x{arbitration_id:03X}: state {state} is not FAULT", "content")
-            return DriveFault(node, code, state, flags, seq, detail)
+            raise _bad_length(fid, data)
+        counts, seq, status, crc = _S_ENCODER.unpack(data)
+        if crc != _frame_crc(fid, data):
+            raise CodecError(f"ENCODER 0x{fid:03X}: bad crc", "crc")
+        if status & STATE_MASK > _STATE_MAX:
+            raise CodecError(f"ENCODER 0x{fid:03X}: bad state {status & STATE_MASK}", "content")
+        return Encoder(fid - 0x180, seq, counts, status)
+
+    def decode_force(self, fid: int, data: bytes) -> FtForce:
+        if len(data) != DLC:
+            raise _bad_length(fid, data)
+        fx, fy, fz, seq = _S_FT.unpack(data)
+        lsb = FORCE_SCALE.lsb
+        return FtForce(fid - 0x280, seq, fx * lsb, fy * lsb, fz * lsb)
+
+    def decode_moment(self, fid: int, data: bytes) -> FtTorque:
+        if len(data) != DLC:
+            raise _bad_length(fid, data)
+        mx, my, mz, seq = _S_FT.unpack(data)
+        lsb = MOMENT_SCALE.lsb
+        return FtTorque(fid - 0x300, seq, mx * lsb, my * lsb, mz * lsb)
+
+    def decode_command(self, fid: int, data: bytes) -> TorqueCommand:
+        if len(data) != DLC:
+            raise _bad_length(fid, data)
+        raw, seq, control, crc = _S_TORQUE.unpack(data)
+        if crc != _frame_crc(fid, data):
+            raise CodecError(f"TORQUE_CMD 0x{fid:03X}: bad crc", "crc")
+        if control & ~CONTROL_MASK:
+            raise CodecError(f"TORQUE_CMD 0x{fid:03X}: unknown control bits 0x{control:02X}", "content")
+        return TorqueCommand(fid - 0x200, seq, raw * TORQUE_SCALE.lsb, control)
+
+    def decode_fault(self, fid: int, data: bytes) -> DriveFault:
+        if len(data) != DLC:
+            raise _bad_length(fid, data)
+        code, state, flags, seq, detail, crc = _S_FAULT.unpack(data)
+        if crc != _frame_crc(fid, data):
+            raise CodecError(f"DRIVE_FAULT 0x{fid:03X}: bad crc", "crc")
+        if code not in _FAULT_CODES or code == FaultCode.NONE:
+            raise CodecError(f"DRIVE_FAULT 0x{fid:03X}: unknown fault code {code}", "content")
+        if state != DriveState.FAULT:
+            raise CodecError(f"DRIVE_FAULT 0x{fid:03X}: state {state} is not FAULT", "content")
+        return DriveFault(fid - 0x080, code, state, flags, seq, detail)
+
+    def decode_heartbeat(self, fid: int, data: bytes) -> Heartbeat:
+        if len(data) != DLC:
+            raise _bad_length(fid, data)
         state, kind, version, counter, uptime, reserved, crc = _S_HEARTBEAT.unpack(data)
-        if crc != _frame_crc(arbitration_id, data[:7]):
-            raise CodecError(f"HEARTBEAT 0x{arbitration_id:03X}: bad crc", "crc")
+        if crc != _frame_crc(fid, data):
+            raise CodecError(f"HEARTBEAT 0x{fid:03X}: bad crc", "crc")
         if version != PROTOCOL_VERSION:
-            raise CodecError(f"HEARTBEAT 0x{arbitration_id:03X}: protocol version {version}, expected {PROTOCOL_VERSION}", "content")
+            raise CodecError(f"HEARTBEAT 0x{fid:03X}: protocol version {version}, expected {PROTOCOL_VERSION}",
+                             "content")
         if state & ~(STATE_MASK | HEARTBEAT_LOCKSTEP) or state & STATE_MASK > _STATE_MAX:
-            raise CodecError(f"HEARTBEAT 0x{arbitration_id:03X}: bad state byte 0x{state:02X}", "content")
+            raise CodecError(f"HEARTBEAT 0x{fid:03X}: bad state byte 0x{state:02X}", "content")
         if kind not in _NODE_KINDS or reserved:
-            raise CodecError(f"HEARTBEAT 0x{arbitration_id:03X}: bad node kind {kind}", "content")
-        return Heartbeat(node, state & STATE_MASK, kind, version, counter, uptime * 100,
+            raise CodecError(f"HEARTBEAT 0x{fid:03X}: bad node kind {kind}", "content")
+        return Heartbeat(fid - 0x700, state & STATE_MASK, kind, version, counter, uptime * 100,
                          bool(state & HEARTBEAT_LOCKSTEP))
+
+
+def _bad_length(fid: int, data: bytes) -> CodecError:
+    entry = ID_TABLE.get(fid)
+    name = entry[0].name if entry else f"0x{fid:03X}"
+    return CodecError(f"{name} 0x{fid:03X}: dlc {len(data)}, expected {DLC}", "length")
 
 
 def _sat(value: float, scale: Scale, name: str) -> int:

@@ -25,6 +25,7 @@ from __future__ import annotations
 import zlib
 from array import array
 from collections import Counter
+from collections.abc import Callable
 
 from tdc_hil.errors import CodecError
 from tdc_hil.loop.profile import Reply
@@ -82,6 +83,10 @@ class ReplyTracker:
         self._sent = [array("L", bytes(4 * 65536)) for _ in nodes]
         self._foreign_seq: int | None = None
         self._heartbeats: dict[int, tuple[int, list[bytes]]] = {}  # node -> (counter, recent payloads)
+        # the awaited replies go straight to their handler (this runs three times a tick)
+        self._fast: dict[int, Callable[[int, bytes], bool]] = {fid: self._encoder_frame for fid in self._encoder_axis}
+        self._fast[self._force_id] = self._force_frame
+        self._fast[int(Function.FT_TORQUE) + sensor_node] = self._moment_frame
 
     def sent(self, axis: int, seq: int, data: bytes) -> None:
         """A command we sent on ``axis`` (so that a copy of it, heard later, is known for one)."""
@@ -106,6 +111,9 @@ class ReplyTracker:
 
     def take(self, fid: int, data: bytes) -> bool:
         """Check and sort one received frame; True once the awaited reply is complete."""
+        fast = self._fast.get(fid)
+        if fast is not None:
+            return fast(fid, data)
         entry = classify(fid)
         if entry is None:
             self.counters["unknown_frames"] += 1
@@ -120,9 +128,7 @@ class ReplyTracker:
         try:
             value = self.codec.decode(fid, data)
         except CodecError as exc:
-            self.counters["bad_frames"] += 1
-            self.counters[f"bad_{exc.reason}" if exc.reason in ("crc", "length") else "bad_content"] += 1
-            return False
+            return self._rejected(exc)
         if fid in self._reply_ids:
             return self._take_reply(fid, function, value)  # type: ignore[arg-type]
         if isinstance(value, TorqueCommand):
@@ -136,6 +142,43 @@ class ReplyTracker:
         return False
 
     # -- replies ---------------------------------------------------------------------------------
+    def _rejected(self, exc: CodecError) -> bool:
+        self.counters["bad_frames"] += 1
+        self.counters[f"bad_{exc.reason}" if exc.reason in ("crc", "length") else "bad_content"] += 1
+        return False
+
+    def _encoder_frame(self, fid: int, data: bytes) -> bool:
+        """An ENCODER of one of our axes (the common case, straight from :meth:`take`)."""
+        try:
+            value = self.codec.decode_encoder(fid, data)
+        except CodecError as exc:
+            return self._rejected(exc)
+        if value.seq == self._want_seq:
+            axis = self._encoder_axis[fid]
+            first = self._encoders[axis]
+            if first is None:
+                self._take_encoder(value, axis)
+                return self.reply.force is not None and self.reply.positions is not None
+            self._duplicate(first, value, f"ENCODER 0x{fid:03X}")
+            return self.complete
+        return self._take_reply(fid, Function.ENCODER, value)
+
+    def _moment_frame(self, fid: int, data: bytes) -> bool:
+        """The F/T sensor's FT_TORQUE (logged, not awaited; straight from :meth:`take`)."""
+        try:
+            value = self.codec.decode_moment(fid, data)
+        except CodecError as exc:
+            return self._rejected(exc)
+        return self._take_reply(fid, Function.FT_TORQUE, value)
+
+    def _force_frame(self, fid: int, data: bytes) -> bool:
+        """The F/T sensor's FT_FORCE (straight from :meth:`take`)."""
+        try:
+            value = self.codec.decode_force(fid, data)
+        except CodecError as exc:
+            return self._rejected(exc)
+        return self._take_reply(fid, Function.FT_FORCE, value)
+
     def _take_reply(self, fid: int, function: Function, value: Encoder | FtForce | FtTorque) -> bool:
         """A reply frame: the one awaited, or late, duplicated, early or from the future."""
         seq = value.seq
