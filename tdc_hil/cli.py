@@ -81,14 +81,31 @@ def cmd_run(args: argparse.Namespace) -> int:
         exp.controller(n)  # every selected law must have settings
     spec = parse_bus_spec(args.bus)
     mode: Mode = args.mode or ("lockstep" if spec.embedded else "realtime")
-    with StopFlag() as stop:
-        results, notes, fault = run_experiment(
-            exp, names, spec, mode, args.drive, out_dir=args.out, log=not args.no_log,
-            stop_requested=stop, experiment_path=str(path), overrides=list(args.set or []))
+    from tdc_hil.logs.live.feed import start_live
+    from tdc_hil.logs.progress import wanted
+
+    live = start_live(args.live, args.live_wait)  # before any run: a bad address is one line, exit 2
+    live_report = None
+    try:
+        with StopFlag() as stop:
+            results, notes, fault = run_experiment(
+                exp, names, spec, mode, args.drive, out_dir=args.out, log=not args.no_log,
+                stop_requested=stop, experiment_path=str(path), overrides=list(args.set or []), live=live,
+                progress=wanted(args.json, args.progress))
+    finally:
+        if live is not None:
+            live_report = live.close()
     for note in dict.fromkeys(notes):
         print(f"tdc-hil: note: {note}", file=sys.stderr)
+    if live_report is not None:
+        from tdc_hil.logs.live.feed import describe
+
+        print(f"tdc-hil: {describe(live_report)}", file=sys.stderr)
     if args.json:
-        print(json.dumps({"runs": [r.as_json() for r in results]}, indent=2))
+        doc: dict[str, Any] = {"runs": [r.as_json() for r in results]}
+        if live_report is not None:
+            doc["live"] = live_report
+        print(json.dumps(doc, indent=2))
     else:
         from tdc_hil.study.tables import run_table
 
@@ -112,6 +129,25 @@ def cmd_info(args: argparse.Namespace) -> int:
 def cmd_replay(args: argparse.Namespace) -> int:
     from tdc_hil.logs.replay import replay_offline, replay_to_bus
 
+    if args.live is not None:
+        if args.bus or args.offline:
+            raise UserError("replay: --live excludes --bus and --offline")
+        from tdc_hil.logs.live.address import parse_address
+        from tdc_hil.logs.live.replay import replay_live
+
+        host, port = parse_address(args.live)
+        with StopFlag() as stop:
+            result = replay_live(args.log, host, port, speed=args.speed, loop=args.loop, wait=args.live_wait,
+                                 stop_requested=stop, say=lambda text: print(f"tdc-hil: {text}", file=sys.stderr,
+                                                                             flush=True))
+        if args.json:
+            print(json.dumps(result, indent=2))
+        else:
+            from tdc_hil.logs.live.feed import describe
+
+            print(f"replayed {result['ticks']} ticks and {result['frames']} frames in {result['loops']} pass(es) "
+                  f"at {result['speed']:g}x; {describe(result['live'])}")
+        return 0
     if args.offline:
         if args.bus:
             raise UserError("replay: --offline and --bus exclude each other")
@@ -228,6 +264,15 @@ def cmd_report(args: argparse.Namespace) -> int:
     return 0
 
 
+def _live_arguments(parser: argparse.ArgumentParser, what: str) -> None:
+    from tdc_hil.logs.live.address import DEFAULT
+
+    parser.add_argument("--live", nargs="?", const=DEFAULT, metavar="HOST:PORT",
+                        help=f"{what}: a Foxglove WebSocket server (default {DEFAULT})")
+    parser.add_argument("--live-wait", type=float, default=0.0, metavar="SECONDS",
+                        help="--live: wait up to this long for a client to subscribe before starting")
+
+
 def build_parser() -> ArgumentParser:
     ap = ArgumentParser(prog="tdc-hil", description=__doc__.splitlines()[0] if __doc__ else None)
     ap.add_argument("--version", action="version", version=f"tdc-hil {__version__}")
@@ -244,6 +289,9 @@ def build_parser() -> ArgumentParser:
     r.add_argument("--out", help="directory for the MCAP logs (default: logs/)")
     r.add_argument("--no-log", action="store_true", help="do not write MCAP")
     r.add_argument("--json", action="store_true", help="print one JSON document on stdout")
+    _live_arguments(r, "serve the run to Foxglove")
+    r.add_argument("--progress", action="store_true", help="show progress on stderr even with --json "
+                                                           "(default: on a terminal, without --json)")
     r.set_defaults(func=cmd_run)
 
     i = sub.add_parser("info", help="what a run's MCAP log holds")
@@ -263,6 +311,7 @@ def build_parser() -> ArgumentParser:
     p.add_argument("--controller", "-c", help="offline: another law than the recorded one")
     p.add_argument("--set", action="append", metavar="KEY=VALUE", help="offline: override recorded settings")
     p.add_argument("--json", action="store_true")
+    _live_arguments(p, "stream the log to Foxglove at its pace (--speed, --loop)")
     p.set_defaults(func=cmd_replay)
 
     c = sub.add_parser("compare", help="compare runs: error, torque and timing figures")

@@ -34,6 +34,7 @@ from tdc_hil.errors import BenchFault, BenchTimeout, UserError
 from tdc_hil.host import procfs, rt
 from tdc_hil.laws import ControlLaw, make_law
 from tdc_hil.logs.metrics import TrackingError, error_unit
+from tdc_hil.logs.sinks import SinkSet
 from tdc_hil.logs.writer import McapSink
 from tdc_hil.loop.clock import Clock, PerfClock
 from tdc_hil.loop.controller import ControllerNode, Mode, TickSink
@@ -226,6 +227,9 @@ def _run(exp: Experiment, law: ControlLaw, link: Link, mode: Mode, handle: Drive
         node.sink = sink
         if isinstance(sink, McapSink):  # the log hears every frame too
             link.port.listeners.append(sink)
+            logger_pid = sink.pid
+        elif isinstance(sink, SinkSet):  # the log and the live view, each hearing every frame
+            link.port.listeners.extend(sink.listeners)
             logger_pid = sink.pid
     if mode == "realtime":
         notes.extend(rt.setup_realtime(exp.runtime.realtime_priority, exp.runtime.cpu))

@@ -1,0 +1,174 @@
+"""A minimal Foxglove WebSocket client (the ``websockets`` library): watch a live view headless.
+
+``python -m tdc_hil.logs.live.client ws://127.0.0.1:8765 [--topic T ...] [--seconds S] [--json]``
+connects, subscribes to the topics (default: all of tdc-hil's), reads until the server goes away
+(or ``S`` seconds) and prints what arrived per topic; the tests and the benchmark use
+:func:`watch` to subscribe the way Foxglove does.
+
+The messages are those of the ``foxglove.websocket.v1`` protocol (``serverInfo``, ``advertise``,
+``unadvertise``, ``subscribe``; binary ``messageData``: opcode 0x01, subscription id u32, log time
+u64 ns, payload). foxglove-sdk's server names that protocol ``foxglove.sdk.v1`` in the handshake and
+refuses a client that offers only ``foxglove.websocket.v1`` (HTTP 400), so the client offers both
+names, as the Foxglove app does. A channel advertised anew (a run with another law has another tick
+row) is subscribed anew.
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import json
+import struct
+import sys
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+SUBPROTOCOLS = ("foxglove.websocket.v1", "foxglove.sdk.v1")
+TOPICS = ("/tdc_hil/tick", "/can/frames", "/tdc_hil/state")
+MESSAGE_DATA = 0x01
+_HEAD = struct.Struct("<BIQ")
+
+
+@dataclass(frozen=True)
+class Advertised:
+    """A channel as the server advertised it."""
+
+    id: int
+    topic: str
+    encoding: str
+    schema_name: str
+    schema_encoding: str
+    schema: str
+
+
+@dataclass(frozen=True)
+class Received:
+    """One message: its channel (with the schema to decode it), log time (ns) and payload."""
+
+    channel: Advertised
+    log_time: int
+    payload: bytes
+
+
+@dataclass
+class Watched:
+    """What a :func:`watch` saw: the server's info, every channel advertised, the messages in order."""
+
+    server_info: dict[str, Any] = field(default_factory=dict)
+    subprotocol: str | None = None
+    channels: list[Advertised] = field(default_factory=list)
+    messages: list[Received] = field(default_factory=list)
+    closed_by_server: bool = False
+
+    def on(self, topic: str) -> list[Received]:
+        return [m for m in self.messages if m.channel.topic == topic]
+
+
+async def watch_async(url: str, topics: Sequence[str] = TOPICS, *, seconds: float | None = None,
+                      connect_timeout: float = 30.0, keep: bool = True,
+                      on_message: Callable[[Received], None] | None = None) -> Watched:
+    """Connect to ``url`` (retrying until ``connect_timeout`` while the server starts), subscribe to
+    ``topics`` as they are advertised, read until the server closes (or ``seconds``)."""
+    import websockets
+
+    deadline = time.monotonic() + connect_timeout
+    while True:
+        try:
+            ws = await websockets.connect(url, subprotocols=list(SUBPROTOCOLS),  # type: ignore[arg-type]
+                                          max_size=None, ping_interval=None)
+            break
+        except (OSError, websockets.exceptions.InvalidHandshake):
+            if time.monotonic() > deadline:
+                raise
+            await asyncio.sleep(0.05)
+    out = Watched(subprotocol=ws.subprotocol)
+    by_sub: dict[int, Advertised] = {}
+    next_sub = 1
+    end = None if seconds is None else time.monotonic() + seconds
+    try:
+        while True:
+            timeout = None if end is None else max(end - time.monotonic(), 0.0)
+            try:
+                msg = await asyncio.wait_for(ws.recv(), timeout)
+            except asyncio.TimeoutError:
+                break
+            except websockets.exceptions.ConnectionClosed:
+                out.closed_by_server = True
+                break
+            if isinstance(msg, bytes):
+                if msg and msg[0] == MESSAGE_DATA:
+                    _, sub, log_time = _HEAD.unpack_from(msg)
+                    chan = by_sub.get(sub)
+                    if chan is not None:
+                        rec = Received(chan, log_time, msg[_HEAD.size:])
+                        if keep:
+                            out.messages.append(rec)
+                        if on_message is not None:
+                            on_message(rec)
+                continue
+            doc = json.loads(msg)
+            op = doc.get("op")
+            if op == "serverInfo":
+                out.server_info = doc
+            elif op == "advertise":
+                subs = []
+                for c in doc.get("channels", []):
+                    chan = Advertised(int(c["id"]), c["topic"], c["encoding"], c.get("schemaName", ""),
+                                      c.get("schemaEncoding", ""), c.get("schema", ""))
+                    out.channels.append(chan)
+                    if chan.topic in topics:
+                        by_sub[next_sub] = chan
+                        subs.append({"id": next_sub, "channelId": chan.id})
+                        next_sub += 1
+                if subs:
+                    await ws.send(json.dumps({"op": "subscribe", "subscriptions": subs}))
+            elif op == "unadvertise":
+                gone = set(doc.get("channelIds", []))
+                for sub in [s for s, c in by_sub.items() if c.id in gone]:
+                    del by_sub[sub]
+    finally:
+        await ws.close()
+    return out
+
+
+def watch(url: str, topics: Sequence[str] = TOPICS, **kw: Any) -> Watched:
+    """:func:`watch_async`, run to its end."""
+    return asyncio.run(watch_async(url, topics, **kw))
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m tdc_hil.logs.live.client", description=__doc__.splitlines()[0])
+    ap.add_argument("url", help="e.g. ws://127.0.0.1:8765")
+    ap.add_argument("--topic", action="append", help=f"subscribe to this topic (default: {', '.join(TOPICS)})")
+    ap.add_argument("--seconds", type=float, help="stop after this long (default: when the server goes away)")
+    ap.add_argument("--json", action="store_true")
+    args = ap.parse_args(argv)
+    counts: dict[str, int] = {}
+    first: dict[str, float] = {}
+
+    def count(m: Received) -> None:
+        counts[m.channel.topic] = counts.get(m.channel.topic, 0) + 1
+        first.setdefault(m.channel.topic, time.monotonic())
+
+    try:
+        w = watch(args.url, tuple(args.topic or TOPICS), seconds=args.seconds, keep=False, on_message=count)
+    except OSError as exc:
+        print(f"tdc-hil live client: {args.url}: {exc}", file=sys.stderr)
+        return 2
+    now = time.monotonic()
+    doc = {"url": args.url, "server": w.server_info.get("name"), "subprotocol": w.subprotocol,
+           "channels": sorted({c.topic for c in w.channels}), "messages": counts,
+           "rate_hz": {t: round(n / max(now - first[t], 1e-9), 1) for t, n in counts.items()},
+           "closed_by_server": w.closed_by_server}
+    if args.json:
+        print(json.dumps(doc, indent=2))
+    else:
+        for topic in sorted(counts):
+            print(f"{topic}: {counts[topic]} messages, {doc['rate_hz'][topic]} /s")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
