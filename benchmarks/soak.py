@@ -3,7 +3,7 @@
 A long realtime run (default 10 minutes, logging on) that reports ticks, missed deadlines, lost
 replies, the worst lateness, and the resident memory of the controller and the drive at the start
 and at the end (sampled from /proc every few seconds): what a bench must show before anyone leaves
-it running overnight. Not part of ``make test``.
+it running overnight. On a terminal the run's progress bar shows as it goes. Not part of ``make test``.
 """
 
 from __future__ import annotations
@@ -42,7 +42,12 @@ def main(argv: list[str] | None = None) -> int:
     cmd = [sys.executable, "-m", "tdc_hil", "run", "-e", str(S4), "-c", args.controller, "--bus", args.bus,
            "--mode", "realtime", "--set", f"experiment.duration={seconds}", "--set", "drive.watchdog_periods=1000",
            "--set", "runtime.max_missed_replies=100000", "--out", out_dir, "--json"]
-    proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    # on a terminal the run shows its progress bar there (ticks, time left, worst lateness, lost replies)
+    on_terminal = sys.stderr.isatty()
+    if on_terminal:
+        cmd.append("--progress")
+    proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=None if on_terminal else subprocess.PIPE,
+                            text=True)
     samples: list[dict[str, Any]] = []
     drive = None
     t0 = time.monotonic()
@@ -54,7 +59,8 @@ def main(argv: list[str] | None = None) -> int:
                         "drive_kib": rss_kib(drive) if drive else None})
     stdout, stderr = proc.communicate()
     if proc.returncode != 0:
-        print(stderr, file=sys.stderr)
+        if stderr:
+            print(stderr, file=sys.stderr)
         return proc.returncode
     run = json.loads(stdout)["runs"][0]
     good = [s for s in samples if s["controller_kib"] and s["drive_kib"]]

@@ -233,13 +233,15 @@ def cmd_netns(args: argparse.Namespace) -> int:
 
 
 def cmd_sweep(args: argparse.Namespace) -> int:
+    from tdc_hil.logs.progress import CaseProgress, wanted
     from tdc_hil.study.sweep import plan_sweep, run_sweep
     from tdc_hil.study.tables import render_sweep
 
     plan = plan_sweep(args.experiment, args.set, args.out, args.mode, args.bus)
+    bar = CaseProgress(len(plan.cases), plan.experiment, enabled=wanted(args.json))
     with StopFlag() as stop:
         doc = run_sweep(plan, jobs=args.jobs, executor=args.executor, scheduler=args.scheduler, force=args.force,
-                        stop_requested=stop)
+                        stop_requested=stop, progress=bar)
     for note in doc["notes"]:
         print(f"tdc-hil: note: {note}", file=sys.stderr)
     print(json.dumps(doc, indent=2) if args.json else render_sweep(doc))

@@ -142,9 +142,9 @@ def test_dask_local_cluster_gives_the_numbers_of_the_local_executor(docs: dict[s
     assert numbers(d) == numbers(docs["fig12_afc"])
 
 
-def test_progress_is_one_line_per_case_without_a_terminal(docs: dict[str, dict]) -> None:
-    lines = [ln for ln in docs["fig4_coulomb"]["_stderr"].splitlines() if "sweep paper_fig4_coulomb:" in ln]
-    assert len(lines) == 5 and all("/5]" in ln for ln in lines), lines
+def test_progress_is_silent_without_a_terminal_and_under_json(docs: dict[str, dict]) -> None:
+    # the bar is drawn on a terminal only (tests/test_progress.py); here stderr is a pipe and --json is on
+    assert "paper_fig4_coulomb" not in docs["fig4_coulomb"]["_stderr"] and "cases" not in docs["fig4_coulomb"]["_stderr"]
 
 
 # ----------------------------------------------------------------------------- the report

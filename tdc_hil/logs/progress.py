@@ -11,6 +11,7 @@ started before the loop takes its realtime priority, so it runs at the ordinary 
 
 from __future__ import annotations
 
+import os
 import sys
 import threading
 from collections.abc import Sequence
@@ -35,11 +36,22 @@ def wanted(json_output: bool, forced: bool = False, stream: TextIO | None = None
     return forced or (not json_output and on_terminal(stream))
 
 
+def _width(stream: TextIO) -> int:
+    """The terminal's width; 0 when it has none (a pseudo-terminal nobody sized, a StringIO)."""
+    try:
+        return os.get_terminal_size(stream.fileno()).columns
+    except (AttributeError, OSError, ValueError):
+        return 0
+
+
 def _bar(total: int, label: str, unit: str, stream: TextIO | None) -> Any:
     from tqdm import tqdm
 
-    return tqdm(total=total, desc=label, unit=unit, file=stream if stream is not None else sys.stderr,
-                dynamic_ncols=True, mininterval=0.0, smoothing=0.3, leave=True,
+    out = stream if stream is not None else sys.stderr
+    sized = _width(out) > 0  # follow the terminal's size; 100 x 20 on one that says it has none
+    return tqdm(total=total, desc=label, unit=unit, file=out, dynamic_ncols=sized, ncols=None if sized else 100,
+                nrows=None if sized else 20,
+                mininterval=0.0, smoothing=0.3, leave=True,
                 bar_format="{desc} {percentage:3.0f}%|{bar}| {n_fmt}/{total_fmt} {unit}s "
                            "[{elapsed}<{remaining}]{postfix}")
 

@@ -33,13 +33,12 @@ import multiprocessing
 import os
 import shutil
 import signal
-import sys
 import threading
 import time
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, TextIO
+from typing import Any
 
 from tdc_hil.config.experiment import CONTROLLER_NAMES
 from tdc_hil.config.files import experiment_from_dict
@@ -47,6 +46,7 @@ from tdc_hil.config.paths import apply_overrides, parse_override
 from tdc_hil.config.yamlsafe import read_yaml
 from tdc_hil.errors import ConfigError, LogFileError, UserError
 from tdc_hil.logs.metrics import TrackingError
+from tdc_hil.logs.progress import CaseProgress
 from tdc_hil.logs.reader import read_log
 from tdc_hil.loop.session import run_experiment
 from tdc_hil.study.measures import case_metrics
@@ -247,43 +247,6 @@ def run_case(spec: dict[str, Any], stop_requested: Callable[[], bool] | None = N
     return out
 
 
-# ---------------------------------------------------------------------------------- progress
-class Progress:
-    """A bar redrawn on a terminal; otherwise one line per finished case."""
-
-    def __init__(self, total: int, label: str, stream: TextIO | None = None) -> None:
-        self.total = total
-        self.label = label
-        self.stream = stream if stream is not None else sys.stderr
-        self.tty = bool(getattr(self.stream, "isatty", lambda: False)())
-        self.done = 0
-        self.started = time.perf_counter()
-        if self.tty:
-            self._draw("")
-
-    def _draw(self, last: str) -> None:
-        width = 28
-        filled = int(width * self.done / self.total) if self.total else width
-        bar = "#" * filled + "-" * (width - filled)
-        elapsed = time.perf_counter() - self.started
-        self.stream.write(f"\r{self.label} [{bar}] {self.done}/{self.total} {elapsed:6.1f} s {last[:40]:<40}")
-        self.stream.flush()
-
-    def case_done(self, name: str, status: str, detail: str = "") -> None:
-        self.done += 1
-        if self.tty:
-            self._draw(f"{name} {status}")
-        else:
-            extra = f" ({detail})" if detail else ""
-            self.stream.write(f"tdc-hil: sweep {self.label}: [{self.done}/{self.total}] {name} {status}{extra}\n")
-            self.stream.flush()
-
-    def close(self) -> None:
-        if self.tty:
-            self.stream.write("\n")
-            self.stream.flush()
-
-
 # ---------------------------------------------------------------------------------- executors
 def _check_concurrency(plan: SweepPlan, jobs: int, executor: str) -> None:
     if jobs < 1:
@@ -386,8 +349,10 @@ def case_entry(case: Case, figures: dict[str, Any], resumed: bool) -> dict[str, 
 
 def run_sweep(plan: SweepPlan, *, jobs: int = 1, executor: str = "local", scheduler: str | None = None,
               force: bool = False, stop_requested: Callable[[], bool] = lambda: False,
-              progress: Progress | None = None, report: bool = True) -> dict[str, Any]:
-    """Run (or resume) every case of ``plan``, write the report, return the ``--json`` document."""
+              progress: CaseProgress | None = None, report: bool = True) -> dict[str, Any]:
+    """Run (or resume) every case of ``plan``, write the report, return the ``--json`` document.
+
+    ``progress``: the bar (default: one on stderr when it is a terminal, else silent)."""
 
     if executor not in EXECUTORS:
         raise UserError(f"--executor {executor!r}: expected one of {', '.join(EXECUTORS)}")
@@ -399,7 +364,7 @@ def run_sweep(plan: SweepPlan, *, jobs: int = 1, executor: str = "local", schedu
     if not os.access(plan.out_dir, os.W_OK):
         raise UserError(f"--out {plan.out_dir.parent}: directory is not writable")
     started = time.perf_counter()
-    prog = progress if progress is not None else Progress(len(plan.cases), plan.experiment)
+    prog = progress if progress is not None else CaseProgress(len(plan.cases), plan.experiment)
     entries: dict[str, dict[str, Any]] = {}
     notes: list[str] = []
     to_run: list[Case] = []
@@ -409,7 +374,7 @@ def run_sweep(plan: SweepPlan, *, jobs: int = 1, executor: str = "local", schedu
             to_run.append(case)
         else:
             entries[case.name] = case_entry(case, figures, True)
-            prog.case_done(case.name, "up to date", _brief(figures))
+            prog.case_done(case.name, "up to date", _brief(figures), int(figures.get("ticks") or 0))
     by_name = {c.name: c for c in plan.cases}
     specs = [c.spec(plan.source, plan.mode, plan.bus) for c in to_run]
     runner = _dask(specs, scheduler, stop_requested) if executor == "dask" else _local(specs, jobs, stop_requested)
@@ -423,7 +388,7 @@ def run_sweep(plan: SweepPlan, *, jobs: int = 1, executor: str = "local", schedu
             status = case_status(figures.get("fault"), False)
             detail = str(figures["fault"]) if status == "FAULT" else \
                 f"{_brief(figures)}, {figures.get('elapsed_s', 0):.1f} s"
-            prog.case_done(case.name, status, detail)
+            prog.case_done(case.name, status, detail, int(figures.get("ticks") or 0))
     finally:
         prog.close()
         with contextlib.suppress(OSError):

@@ -124,10 +124,8 @@ async def watch_async(url: str, topics: Sequence[str] = TOPICS, *, seconds: floa
                         next_sub += 1
                 if subs:
                     await ws.send(json.dumps({"op": "subscribe", "subscriptions": subs}))
-            elif op == "unadvertise":
-                gone = set(doc.get("channelIds", []))
-                for sub in [s for s, c in by_sub.items() if c.id in gone]:
-                    del by_sub[sub]
+            # an "unadvertise" keeps the subscription's name: the server's data can come after its
+            # control messages (two queues), and subscription ids are never reused
     finally:
         await ws.close()
     return out

@@ -12,8 +12,10 @@ charges it to the clients subscribed then. The loop never blocks on the live vie
 What is published (the lockstep policy): in realtime every tick and every frame; in lockstep, which
 runs at some 20 000 ticks/s that no viewer takes, at most :data:`LOCKSTEP_RATE_HZ` ticks per second
 of wall time, each with all of its frames (a tick is taken when that much time has passed since
-the last one taken). The ticks left out are counted as ``ticks_decimated``, not as dropped. Every
-tick carries its index, so a client sees which ones it has; each is bit for bit the MCAP's.
+the last one taken), and the heartbeats and fault frames of the ticks left out go with the next one
+taken (the drive's state is never missed). The ticks left out are counted as ``ticks_decimated``,
+not as dropped. Every tick carries its index, so a client sees which ones it has; each is bit for
+bit the MCAP's.
 """
 
 from __future__ import annotations
@@ -38,6 +40,8 @@ from tdc_hil.logs.writer import _REC_BLOB, _REC_FRAME, _REC_TICK_HEAD
 
 LOCKSTEP_RATE_HZ = 1000.0
 """Ticks per second of wall time a lockstep run publishes (realtime publishes every tick)."""
+_FUNCTION = 0x780                      # the function code of an 11-bit id (CANopen-style)
+_STATE_FUNCTIONS = (0x080, 0x700)      # DRIVE_FAULT / EMCY, HEARTBEAT
 PIPE_SIZE = 1 << 20
 READY_TIMEOUT_S = 60.0   # Python's start-up and foxglove-sdk's import on a slow machine
 BLOCKING_TIMEOUT_S = 5.0  # a header or metadata record (outside the ticks) waits at most this long
@@ -128,8 +132,9 @@ class LiveFeed:
         return f"live: no client subscribed to /tdc_hil/tick within {self.wait:g} s (--live-wait); the run went ahead"
 
     def __call__(self, ts: float, fid: int, data: bytes, is_tx: bool) -> None:
-        """Frame listener (timestamp, id, data, is_tx)."""
-        if self._take:
+        """Frame listener (timestamp, id, data, is_tx). A heartbeat or a fault frame (the drive's state)
+        is never left out by the lockstep policy: it goes with the next tick taken."""
+        if self._take or fid & _FUNCTION in _STATE_FUNCTIONS:
             self._buf += _REC_FRAME.pack(b"F", int(ts * 1e9), fid & 0xFFFFFFFF, len(data), is_tx, data)
             self._group_frames += 1
 

@@ -1,9 +1,9 @@
 """``tdc-hil replay LOG --live``: a recorded run streamed to Foxglove at its original pace.
 
 Every tick and every frame of the log, the very bytes of its MCAP messages, is published on the
-topics of a live run (:mod:`.server`) at the time it was recorded, divided by ``speed``, against
-absolute deadlines from the start of the pass (the idea of
-:func:`~tdc_hil.logs.replay.replay_to_bus`): a log is watched the way it happened. The run's
+topics of a live run (:mod:`.server`) at the time it was recorded (a lockstep run: its simulated
+time, see :func:`pace`), divided by ``speed``, against absolute deadlines from the start of the pass
+(the idea of :func:`~tdc_hil.logs.replay.replay_to_bus`): a log is watched the way it happened. The run's
 state (``/tdc_hil/state``) is rebuilt from the log's metadata and frames as it goes. ``loop``
 repeats until interrupted (or ``max_loops``). Messages are stamped with the time they are sent
 (start of the pass + their offset in the recording / ``speed``), so a client's time axis runs
@@ -54,6 +54,25 @@ def raw_frames(path: str) -> list[tuple[int, bytes]]:
     return out
 
 
+def pace(timeline: list[tuple[int, int, bytes]], lockstep: bool, speed: float) -> list[float]:
+    """Each message's offset from the start of a pass, in seconds of replay.
+
+    A realtime recording goes at its log times. A lockstep run had no pace of its own (it ran as
+    fast as the machine allowed, some 20x real time), so it goes at its simulated time: each tick at
+    its ``t``, each frame with the tick it came before (the frames of a tick precede its row)."""
+    if not lockstep:
+        start = timeline[0][0]
+        return [(m[0] - start) / 1e9 / speed for m in timeline]
+    sim = [0.0] * len(timeline)
+    current: float = next((struct.unpack_from("<d", m[2], 12)[0] for m in reversed(timeline) if m[1] == TICK), 0.0)
+    for i in range(len(timeline) - 1, -1, -1):
+        if timeline[i][1] == TICK:
+            current = struct.unpack_from("<d", timeline[i][2], 12)[0]
+        sim[i] = current
+    t0 = sim[0]
+    return [(s - t0) / speed for s in sim]
+
+
 def replay_live(path: str, host: str, port: int, *, speed: float = 1.0, loop: bool = False, wait: float = 0.0,
                 stop_requested: Callable[[], bool] = lambda: False, max_loops: int | None = None,
                 backlog: int = BACKLOG, linger: float = LINGER_S,
@@ -68,8 +87,7 @@ def replay_live(path: str, host: str, port: int, *, speed: float = 1.0, loop: bo
     ticks = [(int(t), TICK, CDR_LE + row.astype("<f8").tobytes()) for t, row in zip(log.tick_times_ns, log.ticks)]
     frames = [(t, FRAME, data) for t, data in raw_frames(path)]
     timeline = sorted(ticks + frames, key=lambda m: m[0])
-    t0 = timeline[0][0]
-    offsets = [(m[0] - t0) / 1e9 / speed for m in timeline]
+    offsets = pace(timeline, log.run.get("mode") == "lockstep", speed)
     server = LiveServer(host, port, backlog=backlog)
     say(f"live view on {server.url}: {path}, {len(ticks)} ticks and {len(frames)} frames at {speed:g}x"
         f"{', looping' if loop else ''}")

@@ -35,7 +35,17 @@ from typing import TYPE_CHECKING, Any, cast
 from tdc_hil.errors import CodecError, UserError
 from tdc_hil.logs.live.address import bind_problem, url
 from tdc_hil.logs.writer import FRAME_MSG, FRAME_SCHEMA, FRAMES_TOPIC, TICK_SCHEMA, TICK_TOPIC, tick_schema
-from tdc_hil.wire.frames import Codec, DriveFault, DriveState, FaultCode, Function, Heartbeat, NodeKind, classify
+from tdc_hil.wire.frames import (
+    Codec,
+    DriveFault,
+    DriveState,
+    Encoder,
+    FaultCode,
+    Function,
+    Heartbeat,
+    NodeKind,
+    classify,
+)
 
 if TYPE_CHECKING:
     from foxglove.websocket import ServerListener
@@ -61,7 +71,8 @@ STATE_SCHEMA: dict[str, Any] = {
         "tick": {"type": "integer"},
         "t": {"type": "number", "description": "the tick's time in the run, s"},
         "drive_node": {"type": "integer"},
-        "drive_state": {"type": "string", "description": "from the drive's heartbeat: DISABLED, ENABLED, FAULT"},
+        "drive_state": {"type": "string", "description": "DISABLED, ENABLED or FAULT, as the drive's heartbeats "
+                                                         "and replies say"},
         "drive_fault": {"type": "string", "description": "the drive's last fault frame: code (detail)"},
         "fault": {"type": "string", "description": "why the run stopped, when it failed safe or was interrupted"},
         "ticks_dropped": {"type": "integer", "description": "ticks the live view dropped before any client"},
@@ -91,7 +102,7 @@ class RunState:
     def frame(self, fid: int, data: bytes) -> bool:
         """A frame of the run; True when it changed the drive's state or fault."""
         entry = classify(fid)
-        if entry is None or entry[0] not in (Function.HEARTBEAT, Function.FAULT):
+        if entry is None or entry[0] not in (Function.HEARTBEAT, Function.FAULT, Function.ENCODER):
             return False
         try:
             msg = self._codec.decode(fid, data)
@@ -106,6 +117,11 @@ class RunState:
             except ValueError:
                 name = str(msg.state)
             changed: bool = doc["drive_state"] != name or doc["drive_node"] != msg.node
+            doc["drive_state"], doc["drive_node"] = name, msg.node
+            return changed
+        if isinstance(msg, Encoder):  # every reply says the drive's state too
+            name = msg.state.name
+            changed = bool(doc["drive_state"] != name)
             doc["drive_state"], doc["drive_node"] = name, msg.node
             return changed
         if isinstance(msg, DriveFault):
