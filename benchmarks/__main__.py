@@ -4,8 +4,9 @@ On each transport available (embedded; udp_multicast in a private network namesp
 where a vcan0 exists) it measures the floors (a bare 1 kHz deadline loop; a bare python-can echo
 with the bench's frame count), the product (1 kHz realtime runs of each law with logging on and
 off), lockstep throughput, CPU per tick of each process, and in-process costs (step() per law,
-codec per frame, the logger's share of a tick, MCAP bytes per minute), then the ratios of product
-over floor and the issue's targets, met or not. Raw percentiles are all kept in the JSON so the next
+codec per frame, the logger's share of a tick, MCAP bytes per minute), the live view's lateness with a
+connected client against none (interleaved pairs over udp_multicast) and its share of a tick, then
+the ratios of product over floor and the issue's targets, met or not. Raw percentiles are all kept in the JSON so the next
 run can be compared with this one. Figures, not tests: nothing here fails on a slow machine.
 """
 
@@ -107,6 +108,64 @@ def logging_ab(bus: str | None, pairs: int, seconds: float, out: str) -> dict[st
             "ratio_on_over_off": float(f"{med['on'] / med['off']:.4g}") if med["off"] else None}
 
 
+def product_live(bus: str | None, law: str, seconds: float, out: str) -> dict[str, Any]:
+    """A realtime run with logging on and ``--live`` on loopback, watched by a client in its own
+    process (``python -m tdc_hil.logs.live.client``, subscribed to every topic) from the first tick
+    (``--live-wait``): the run's timing, the live view's account and what the client received."""
+    args = ["run", "-e", S4, "-c", law, "--mode", "realtime", "--set", f"experiment.duration={seconds}",
+            *TIMING_RUN_LIMITS, "--out", out, "--live", "127.0.0.1:0", "--live-wait", "60", "--json"]
+    if bus:
+        args += ["--bus", bus]
+    proc = subprocess.Popen([sys.executable, "-m", "tdc_hil", *args], cwd=ROOT, stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)
+    assert proc.stderr is not None
+    url = None
+    for line in proc.stderr:
+        if "live view on ws://" in line:
+            url = line.split("live view on ", 1)[1].split()[0]
+            break
+    if url is None:
+        proc.wait()
+        return {"error": f"no live view (exit {proc.returncode})"}
+    client = subprocess.Popen([sys.executable, "-m", "tdc_hil.logs.live.client", url, "--json"], cwd=ROOT,
+                              stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    stdout, stderr = proc.communicate(timeout=900)
+    seen, _ = client.communicate(timeout=120)
+    if proc.returncode != 0:
+        return {"error": stderr.strip().splitlines()[-1] if stderr.strip() else f"exit {proc.returncode}"}
+    doc = json.loads(stdout)
+    run, live = doc["runs"][0], doc.get("live", {})
+    if run.get("mcap"):
+        os.unlink(run["mcap"])
+    clients = live.get("clients", [])
+    return {"ticks": run["ticks"], "timing": run["timing"],
+            "live": {k: live.get(k) for k in ("ticks_published", "frames_published", "ticks_dropped",
+                                               "frames_dropped", "sdk_outbox_full")}
+            | {"client": clients[0] if clients else None},
+            "client_received": json.loads(seen)["messages"] if seen.strip() else None}
+
+
+def live_ab(bus: str | None, pairs: int, seconds: float, out: str) -> dict[str, Any]:
+    """``--live`` with a connected client against no live view, interleaved as :func:`logging_ab`:
+    ``pairs`` x (live, off) realtime TDCIVF runs of ``seconds``, logging on in both."""
+    p99: dict[str, list[float]] = {"live": [], "off": []}
+    accounts = []
+    for _ in range(pairs):
+        run = product_live(bus, "tdcivf", seconds, out)
+        if "error" in run:
+            return run
+        p99["live"].append(run["timing"]["lateness_us"]["p99"])
+        accounts.append({"ticks": run["ticks"], **run["live"], "client_received": run["client_received"]})
+        run = product(bus, "tdcivf", seconds, True, out)
+        if "error" in run:
+            return run
+        p99["off"].append(run["timing"]["lateness_us"]["p99"])
+    med = {side: sorted(v)[len(v) // 2] for side, v in p99.items()}
+    return {"pairs": pairs, "seconds": seconds, "lateness_p99_us": p99, "median_p99_us": med,
+            "ratio_live_over_off": float(f"{med['live'] / med['off']:.4g}") if med["off"] else None,
+            "live_runs": accounts}
+
+
 def lockstep(bus: str | None, seconds: float, repeats: int = 3) -> dict[str, Any]:
     """Lockstep throughput: the median of ``repeats`` runs (a shared host's noise moves single 10 s
     runs by +-15 %: 17.0k-23.8k ticks/s in five runs in a row); every run is kept in ``runs``."""
@@ -146,6 +205,13 @@ def transport(name: str, bus: str | None, iface: tuple[str, str], quick: bool, t
         pairs, secs = (1, 2.0) if quick else (5, 5.0)
         log(f"{name}: logging on/off, {pairs} interleaved pairs of {secs:g} s")
         out["logging_ab"] = logging_ab(bus, pairs, secs, tmp)
+        import importlib.util
+
+        if importlib.util.find_spec("foxglove") is not None:
+            log(f"{name}: live view with a client on/off, {pairs} interleaved pairs of {secs:g} s")
+            out["live_ab"] = live_ab(bus, pairs, secs, tmp)
+        else:
+            out["live_ab"] = {"available": False, "reason": "foxglove-sdk is not installed (the live extra)"}
     log(f"{name}: lockstep throughput")
     out["lockstep"] = lockstep(bus, 2.0 if quick else 10.0)
     return out
@@ -227,7 +293,7 @@ def main(argv: list[str] | None = None) -> int:
     log("micro: step(), plant, codec, logging")
     result["micro"] = {"step_us": micro.law_steps(S4, n), "plant_advance_us": micro.plant_advance(S4, n // 4),
                        "codec_us": micro.codec_costs(n), "embedded_link_us": micro.embedded_link(n),
-                       "logging": micro.logging_cost(n)}
+                       "logging": micro.logging_cost(n), "live": micro.live_cost(n)}
     with tempfile.TemporaryDirectory(prefix="tdc-hil-bench-") as tmp:
         plan: list[tuple[str, str | None, tuple[str, str]]] = [("embedded", None, ("virtual", "tdc-hil-bench-echo"))]
         if "udp_multicast" not in args.skip:
@@ -334,6 +400,21 @@ def render(r: dict[str, Any]) -> str:
                          f"on {', '.join(_fmt(x) for x in ab['lateness_p99_us']['on'])} / off "
                          f"{', '.join(_fmt(x) for x in ab['lateness_p99_us']['off'])} us; medians' ratio "
                          f"{_fmt(ab['ratio_on_over_off'])}")
+    for name, t in r["transports"].items():
+        ab = t.get("live_ab")
+        if ab and "median_p99_us" in ab:
+            got = [a.get("client_received") or {} for a in ab["live_runs"]]
+            dropped = [(a.get("client") or {}).get("ticks_dropped") for a in ab["live_runs"]]
+            lines.append(f"live view with a client on/off, {name}, {ab['pairs']} interleaved pairs of {ab['seconds']:g} s: "
+                         f"lateness p99 live {', '.join(_fmt(x) for x in ab['lateness_p99_us']['live'])} / off "
+                         f"{', '.join(_fmt(x) for x in ab['lateness_p99_us']['off'])} us; medians' ratio "
+                         f"{_fmt(ab['ratio_live_over_off'])}; the client got "
+                         f"{', '.join(str(g.get('/tdc_hil/tick')) for g in got)} ticks, dropped for it "
+                         f"{', '.join(str(d) for d in dropped)}")
+    lv = mi.get("live", {})
+    if lv.get("available"):
+        lines.append(f"live view: {lv['loop_us_per_tick']} us/tick in the loop, {lv['live_process_us_per_tick']} us/tick "
+                     "in the live process (no client)")
     lg = mi["logging"]
     lines.append(f"logging: {lg['loop_us_per_tick']} us/tick in the loop, {lg['writer_us_per_tick']} us/tick in the "
                  f"writer process, {lg['bytes_per_tick']} bytes/tick = {lg['bytes_per_tick'] * 60000 / 1e6:.1f} MB per "

@@ -133,3 +133,33 @@ def logging_cost(n: int, fields: int = 20) -> dict[str, Any]:
         size = os.path.getsize(path)
     return {"loop_us_per_tick": round(loop_cpu / n * 1e6, 3), "writer_us_per_tick": round((w1 - w0) / n * 1e6, 3),
             "bytes_per_tick": round(size / n, 1), "ticks": n}
+
+
+def live_cost(n: int, fields: int = 20) -> dict[str, Any]:
+    """The live view's cost inside the loop per tick (4 frames + 1 tick to the live process, every tick
+    taken as in realtime), and the live process's own, with no client (a client's share is in the
+    interleaved realtime pairs). None when foxglove-sdk is not installed."""
+    import importlib.util
+
+    if importlib.util.find_spec("foxglove") is None:
+        return {"available": False}
+    from tdc_hil.host.procfs import cpu_seconds as process_cpu_seconds
+    from tdc_hil.logs.live.feed import LiveFeed
+
+    names = ["tick", "t", *(f"f{i}" for i in range(fields - 2))]
+    feed = LiveFeed.start("127.0.0.1", 0, linger=0.0)
+    feed.begin(names, {"controller": "bench", "mode": "realtime"}, "realtime")
+    row = tuple(float(i) for i in range(fields))
+    w0 = process_cpu_seconds(feed.proc.pid) or 0.0
+    c0 = time.process_time()
+    for k in range(n):
+        for fid in (0x201, 0x181, 0x290, 0x310):
+            feed(k * 1e-3, fid, b"\x01\x02\x03\x04\x05\x06\x07\x08", fid == 0x201)
+        feed.tick(row)
+    loop_cpu = time.process_time() - c0
+    time.sleep(0.2)
+    w1 = process_cpu_seconds(feed.proc.pid) or 0.0
+    report = feed.close()
+    return {"available": True, "loop_us_per_tick": round(loop_cpu / n * 1e6, 3),
+            "live_process_us_per_tick": round((w1 - w0) / n * 1e6, 3), "ticks": n,
+            "ticks_dropped": report.get("ticks_dropped"), "published": report.get("ticks_published")}

@@ -39,6 +39,14 @@ def test_quick_benchmark_runs_and_has_the_keys(tmp_path: Path) -> None:
     # measured and sane: a quiet second can have a p99 that rounds to 0.0 us, so no lower bound above 0
     assert ab["ratio_on_over_off"] is None or ab["ratio_on_over_off"] >= 0
     assert any(row["target"].startswith("logging on/off") for row in r["targets"])
+    live = r["transports"]["udp_multicast"]["live_ab"]                  # --live with a client on/off, interleaved
+    assert len(live["lateness_p99_us"]["live"]) == len(live["lateness_p99_us"]["off"]) == live["pairs"] >= 1
+    assert live["ratio_live_over_off"] is None or live["ratio_live_over_off"] >= 0
+    for run in live["live_runs"]:   # the client was there: it got ticks, and the view accounted for it
+        assert run["client_received"]["/tdc_hil/tick"] > 0 and run["client"]["ticks_sent"] > 0
+        assert run["client"]["ticks_dropped"] >= 0 and run["ticks_published"] <= run["ticks"]
+    assert r["micro"]["live"]["loop_us_per_tick"] > 0
+    assert "live view with a client on/off" in proc.stdout
     assert "socketcan" in r["transports"]
     assert len(r["targets"]) >= 9 and all("met" in t for t in r["targets"])
     assert "| target |" in proc.stdout
