@@ -137,8 +137,8 @@ def logging_cost(n: int, fields: int = 20) -> dict[str, Any]:
 
 def live_cost(n: int, fields: int = 20) -> dict[str, Any]:
     """The live view's cost inside the loop per tick (4 frames + 1 tick to the live process, every tick
-    taken as in realtime), and the live process's own, with no client (a client's share is in the
-    interleaved realtime pairs). None when foxglove-sdk is not installed."""
+    taken as in realtime), and the live process's own per tick it published, with no client (a
+    client's share is in the interleaved realtime pairs). Not available without foxglove-sdk."""
     import importlib.util
 
     if importlib.util.find_spec("foxglove") is None:
@@ -160,6 +160,9 @@ def live_cost(n: int, fields: int = 20) -> dict[str, Any]:
     time.sleep(0.2)
     w1 = process_cpu_seconds(feed.proc.pid) or 0.0
     report = feed.close()
+    published = report.get("ticks_published") or 0
+    # handed over ~100x faster than 1 kHz, the live process takes what it can and the rest is dropped
+    # at the pipe (as a stalled live view would): its cost is per tick it published
     return {"available": True, "loop_us_per_tick": round(loop_cpu / n * 1e6, 3),
-            "live_process_us_per_tick": round((w1 - w0) / n * 1e6, 3), "ticks": n,
-            "ticks_dropped": report.get("ticks_dropped"), "published": report.get("ticks_published")}
+            "live_process_us_per_tick": round((w1 - w0) / published * 1e6, 3) if published else None,
+            "ticks": n, "ticks_dropped": report.get("ticks_dropped"), "published": published}

@@ -84,6 +84,8 @@ def run_experiment(exp: Experiment, controllers: tuple[str, ...], spec: BusSpec,
     ticks beside its MCAP log, also with ``log`` off. ``progress``: each run shows its bar on stderr."""
     results: list[RunResult] = []
     notes: list[str] = []
+    if live is not None:
+        live.stop_requested = stop_requested
     out = Path(out_dir or DEFAULT_LOG_DIR)
     if log:
         try:

@@ -29,7 +29,7 @@ import struct
 import subprocess
 import sys
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import IO, Any
 
 from tdc_hil.errors import UserError
@@ -79,6 +79,8 @@ class LiveFeed:
         self.ticks = self.frames = 0
         self.ticks_dropped = self.frames_dropped = self.ticks_decimated = 0
         self.failed: str | None = None
+        self.stop_requested: Callable[[], bool] = lambda: False
+        """Checked while :meth:`begin` waits for a client (a Ctrl-C ends the wait)."""
 
     @classmethod
     def start(cls, host: str, port: int, *, wait: float = 0.0, backlog: int | None = None,
@@ -126,9 +128,12 @@ class LiveFeed:
             return None
         deadline = time.monotonic() + self.wait
         want = f"subscribed {self.runs}"
-        while (line := self._read_line(deadline)) is not None:
+        while time.monotonic() < deadline and not self.stop_requested():
+            line = self._read_line(min(deadline, time.monotonic() + 0.1))
             if line == want:
                 return None
+            if line is None and self.proc.poll() is not None:
+                break
         return f"live: no client subscribed to /tdc_hil/tick within {self.wait:g} s (--live-wait); the run went ahead"
 
     def __call__(self, ts: float, fid: int, data: bytes, is_tx: bool) -> None:
