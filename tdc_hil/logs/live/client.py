@@ -11,6 +11,12 @@ u64 ns, payload). foxglove-sdk's server names that protocol ``foxglove.sdk.v1`` 
 refuses a client that offers only ``foxglove.websocket.v1`` (HTTP 400), so the client offers both
 names, as the Foxglove app does. A channel advertised anew (a run with another law has another tick
 row) is subscribed anew.
+
+foxglove-sdk (0.30) sends a new channel's advertisement before it enters the channel in the
+client's table, so a client that answers at once can be told "Unknown channel ID" for a channel it
+was just advertised (seen on this 2-core machine when the server's thread is preempted in between).
+The client subscribes again, after :data:`RESUBSCRIBE_S`, to a channel still advertised that the
+server said it did not know.
 """
 
 from __future__ import annotations
@@ -18,6 +24,7 @@ from __future__ import annotations
 import argparse
 import asyncio
 import json
+import re
 import struct
 import sys
 import time
@@ -28,6 +35,8 @@ from typing import Any
 SUBPROTOCOLS = ("foxglove.websocket.v1", "foxglove.sdk.v1")
 TOPICS = ("/tdc_hil/tick", "/can/frames", "/tdc_hil/state")
 MESSAGE_DATA = 0x01
+RESUBSCRIBE_S = 0.05
+_UNKNOWN = re.compile(r"Unknown channel ID: (\d+)")
 _HEAD = struct.Struct("<BIQ")
 
 
@@ -85,6 +94,7 @@ async def watch_async(url: str, topics: Sequence[str] = TOPICS, *, seconds: floa
             await asyncio.sleep(0.05)
     out = Watched(subprotocol=ws.subprotocol)
     by_sub: dict[int, Advertised] = {}
+    advertised: dict[int, int] = {}  # channel id -> its subscription id, while it is advertised
     next_sub = 1
     end = None if seconds is None else time.monotonic() + seconds
     try:
@@ -120,12 +130,23 @@ async def watch_async(url: str, topics: Sequence[str] = TOPICS, *, seconds: floa
                     out.channels.append(chan)
                     if chan.topic in topics:
                         by_sub[next_sub] = chan
+                        advertised[chan.id] = next_sub
                         subs.append({"id": next_sub, "channelId": chan.id})
                         next_sub += 1
                 if subs:
                     await ws.send(json.dumps({"op": "subscribe", "subscriptions": subs}))
-            # an "unadvertise" keeps the subscription's name: the server's data can come after its
-            # control messages (two queues), and subscription ids are never reused
+            elif op == "unadvertise":
+                # the subscription keeps its name: the server's data can come after its control
+                # messages (two queues), and subscription ids are never reused
+                for cid in doc.get("channelIds", []):
+                    advertised.pop(int(cid), None)
+            elif op == "status" and (m := _UNKNOWN.search(str(doc.get("message", "")))):
+                cid = int(m.group(1))
+                if cid in advertised:  # the SDK's race (see the module's doc): ask again
+                    await asyncio.sleep(RESUBSCRIBE_S)
+                    if cid in advertised:
+                        await ws.send(json.dumps({"op": "subscribe", "subscriptions": [
+                            {"id": advertised[cid], "channelId": cid}]}))
     finally:
         await ws.close()
     return out

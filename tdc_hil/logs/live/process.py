@@ -12,16 +12,15 @@ status 2 when it cannot), ``subscribed N`` whenever a client subscribes to the t
 ``report JSON``: every client's account (:meth:`~tdc_hil.logs.live.server.LiveServer.report`). It
 stays up ``--linger`` seconds after its input ends, so that clients get the end of the run.
 SIGINT and SIGTERM are ignored (the controller's Ctrl-C reaches the whole process group): it ends
-when its input does, also when the controller is killed. It runs at nice :data:`NICE`: when the CPUs
-are short it falls behind (and the loop's side drops, counted), not the bench.
+when its input does, also when the controller is killed. It runs at the ordinary priority, below the
+realtime loop and drive: a lower one (nice 10, tried) made foxglove-sdk's advertise race (see
+:mod:`.client`) far likelier, 2 of 5 benchmark runs, and bought no lateness measurable here.
 """
 
 from __future__ import annotations
 
 import argparse
-import contextlib
 import json
-import os
 import signal
 import struct
 import sys
@@ -36,8 +35,6 @@ from tdc_hil.logs.writer import _REC_FRAME, _REC_TICK_HEAD, CDR_LE, frame_cdr
 REC_DROPPED = struct.Struct("<cII")
 """``D``, ticks, frames: what the loop's side could not hand over since its last record."""
 LINGER_S = 1.0
-NICE = 10
-"""The live view yields the CPU to the bench (the loop, the drive, the MCAP writer) when they compete."""
 
 
 class _Say:
@@ -143,8 +140,6 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, signal.SIG_IGN)
-    with contextlib.suppress(OSError):
-        os.nice(NICE)
     say = _Say(sys.stdout)
     try:
         server = LiveServer(args.host, args.port, backlog=args.backlog)
