@@ -60,6 +60,12 @@ EFF, RTR, ERR = 0x80000000, 0x40000000, 0x20000000
 _REC_FRAME = struct.Struct("<cqIB?8s")   # b'F', ts_ns, id (with flags), dlc, is_tx, data
 _REC_TICK_HEAD = struct.Struct("<cq")    # b'T', log_time_ns, then the row's float64s
 _REC_BLOB = struct.Struct("<cI")         # b'H' header / b'M' metadata, then that many JSON bytes
+_REC_DROPPED = struct.Struct("<cII")     # b'D', ticks, frames: what a live feed could not hand over (logs.live)
+
+
+def row_struct(fields: int) -> struct.Struct:
+    """A tick row in the pipe and in the MCAP's CDR message: ``fields`` little-endian float64s."""
+    return struct.Struct(f"<{fields}d")
 
 
 def tick_schema(fields: Sequence[str]) -> str:

@@ -25,7 +25,6 @@ import argparse
 import asyncio
 import json
 import re
-import struct
 import sys
 import time
 from collections.abc import Callable, Sequence
@@ -37,7 +36,7 @@ TOPICS = ("/tdc_hil/tick", "/can/frames", "/tdc_hil/state")
 MESSAGE_DATA = 0x01
 RESUBSCRIBE_S = 0.05
 _UNKNOWN = re.compile(r"Unknown channel ID: (\d+)")
-_HEAD = struct.Struct("<BIQ")
+_HEAD_SIZE = 13  # opcode u8, subscription id u32, log time u64, little-endian
 
 
 @dataclass(frozen=True)
@@ -108,11 +107,11 @@ async def watch_async(url: str, topics: Sequence[str] = TOPICS, *, seconds: floa
                 out.closed_by_server = True
                 break
             if isinstance(msg, bytes):
-                if msg and msg[0] == MESSAGE_DATA:
-                    _, sub, log_time = _HEAD.unpack_from(msg)
+                if len(msg) >= _HEAD_SIZE and msg[0] == MESSAGE_DATA:
+                    sub = int.from_bytes(msg[1:5], "little")
                     chan = by_sub.get(sub)
                     if chan is not None:
-                        rec = Received(chan, log_time, msg[_HEAD.size:])
+                        rec = Received(chan, int.from_bytes(msg[5:13], "little"), msg[_HEAD_SIZE:])
                         if keep:
                             out.messages.append(rec)
                         if on_message is not None:

@@ -25,7 +25,6 @@ import importlib.util
 import json
 import os
 import select
-import struct
 import subprocess
 import sys
 import time
@@ -34,9 +33,8 @@ from typing import IO, Any
 
 from tdc_hil.errors import UserError
 from tdc_hil.logs.live.address import LiveAddressError, url
-from tdc_hil.logs.live.process import REC_DROPPED
 from tdc_hil.logs.live.server import sdk_missing
-from tdc_hil.logs.writer import _REC_BLOB, _REC_FRAME, _REC_TICK_HEAD
+from tdc_hil.logs.writer import _REC_BLOB, _REC_DROPPED, _REC_FRAME, _REC_TICK_HEAD, row_struct
 
 LOCKSTEP_RATE_HZ = 1000.0
 """Ticks per second of wall time a lockstep run publishes (realtime publishes every tick)."""
@@ -71,7 +69,7 @@ class LiveFeed:
         self._group_frames = 0
         self._pending = b""           # the rest of a record that a full pipe cut short
         self._lost_ticks = self._lost_frames = 0   # dropped, not yet told to the live process
-        self._row = struct.Struct("<0d")
+        self._row = row_struct(0)
         self._interval = 0.0
         self._take = True
         self._due = 0.0
@@ -117,7 +115,7 @@ class LiveFeed:
         process. With ``wait``, waits up to that long for a client to subscribe to its tick
         channel; returns a note when none did."""
         self.runs += 1
-        self._row = struct.Struct(f"<{len(fields)}d")
+        self._row = row_struct(len(fields))
         self._interval = 1.0 / LOCKSTEP_RATE_HZ if mode == "lockstep" else 0.0
         self._take, self._due = True, 0.0
         header = json.dumps({"fields": list(fields), "metadata": metadata}).encode()
@@ -187,7 +185,7 @@ class LiveFeed:
                 if self._pending:
                     return False
             if self._lost_ticks or self._lost_frames:
-                n = os.write(self._fd, REC_DROPPED.pack(b"D", self._lost_ticks, self._lost_frames))
+                n = os.write(self._fd, _REC_DROPPED.pack(b"D", self._lost_ticks, self._lost_frames))
                 self._lost_ticks = self._lost_frames = 0
             n = os.write(self._fd, buf)
         except BlockingIOError:

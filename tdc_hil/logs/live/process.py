@@ -30,10 +30,8 @@ from typing import IO, Any
 
 from tdc_hil.errors import UserError
 from tdc_hil.logs.live.server import BACKLOG, STATE_EVERY_S, LiveServer, RunState
-from tdc_hil.logs.writer import _REC_FRAME, _REC_TICK_HEAD, CDR_LE, frame_cdr
+from tdc_hil.logs.writer import _REC_DROPPED, _REC_FRAME, _REC_TICK_HEAD, CDR_LE, frame_cdr
 
-REC_DROPPED = struct.Struct("<cII")
-"""``D``, ticks, frames: what the loop's side could not hand over since its last record."""
 LINGER_S = 1.0
 
 
@@ -61,7 +59,7 @@ def publish_stream(server: LiveServer, stream: IO[bytes], say: _Say) -> None:
     row_size = 0
     frame_size = _REC_FRAME.size - 1
     head_size = _REC_TICK_HEAD.size - 1
-    dropped_size = REC_DROPPED.size - 1
+    dropped_size = _REC_DROPPED.size - 1
     next_state = 0.0
     now_ns = time.time_ns
 
@@ -100,7 +98,7 @@ def publish_stream(server: LiveServer, stream: IO[bytes], say: _Say) -> None:
             body = read(dropped_size)
             if len(body) < dropped_size:
                 break
-            _, ticks, frames = REC_DROPPED.unpack(b"D" + body)
+            _, ticks, frames = _REC_DROPPED.unpack(b"D" + body)
             server.dropped(ticks, frames)
             state.doc["ticks_dropped"] = server.ticks_dropped
         elif kind in (b"H", b"M"):
