@@ -9,7 +9,7 @@ The messages are those of the ``foxglove.websocket.v1`` protocol (``serverInfo``
 ``unadvertise``, ``subscribe``; binary ``messageData``: opcode 0x01, subscription id u32, log time
 u64 ns, payload). foxglove-sdk's server names that protocol ``foxglove.sdk.v1`` in the handshake and
 refuses a client that offers only ``foxglove.websocket.v1`` (HTTP 400), so the client offers both
-names, as the Foxglove app does. A channel advertised anew (a run with another law has another tick
+names. A channel advertised anew (a run with another law has another tick
 row) is subscribed anew.
 
 foxglove-sdk (0.30) sends a new channel's advertisement before it enters the channel in the
