@@ -40,6 +40,12 @@ class LogFileError(UserError, ValueError):
     """An MCAP log is missing, truncated beyond use, corrupt or not MCAP at all."""
 
 
+class DriveConfigError(UserError):
+    """A drive cannot run what the profile needs, found before anything is enabled: a required object
+    missing, an unsupported mode, a value it refuses (an SDO abort during configuration). The message
+    names the node, the object and the abort code."""
+
+
 class CodecError(TdcHilError, ValueError):
     """A CAN frame does not decode or a value cannot be encoded: wrong id or length, bad checksum,
     a non-finite or out-of-range value."""

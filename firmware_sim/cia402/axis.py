@@ -13,7 +13,8 @@ The CiA 301 services are :class:`~firmware_sim.cia402.slave.SlaveNode`'s; this a
 * a fault (:meth:`fault`) takes the state machine to FAULT and sends EMCY; the rising edge of
   controlword bit 7 (transition 15) clears it and sends the "error reset" EMCY;
 * the watchdog: in OPERATION ENABLED, no SYNC (EMCY 0x8100) or, when an RPDO is valid, no RPDO
-  (EMCY 0x8250) for the watchdog time 0x2003 is a fault;
+  (EMCY 0x8250) for the watchdog time 0x2003 (the master may write it; a lockstep drive waits at
+  least 0.5 s) is a fault;
 * NMT leaving OPERATIONAL in OPERATION ENABLED acts as 0x6007 says (default 2: disable voltage);
 * 0x60C2 (the lockstep period) may not change in OPERATION ENABLED (0x08000022).
 """
@@ -51,9 +52,11 @@ class AxisNode(SlaveNode):
     """One drive axis on the bus; the device (:mod:`firmware_sim.cia402.device`) steps its plant."""
 
     def __init__(self, node_id: int, params: DriveParameters, send: Send, clock: Callable[[], float],
-                 watchdog: float) -> None:
+                 watchdog_floor: float = 0.0) -> None:
+        watchdog = max(params.watchdog, watchdog_floor)
         super().__init__(node_id, drive_dictionary(params), send, clock, watchdog)
         self.params = params
+        self.watchdog_floor = watchdog_floor
         self.watchdog = watchdog
         self.power = PowerStateMachine()
         self.power.fire(Event.INITIALISED)
@@ -69,6 +72,7 @@ class AxisNode(SlaveNode):
         od.on_write(0x6060, 0, lambda mode: od.set(0x6061, 0, mode))
         od.on_write(0x2000, 0, self._hires_demand)
         od.on_write(0x6071, 0, self._permille_demand)
+        od.on_write(0x2003, 0, self._watchdog_time)
         od.add_validator(0x6060, 0, self._mode_supported)
         for sub in (1, 2):
             od.add_validator(0x60C2, sub, self._not_enabled)
@@ -79,6 +83,11 @@ class AxisNode(SlaveNode):
     def _mode_supported(mode: Value) -> None:
         if mode not in SUPPORTED_MODES:
             raise SdoAbort(AbortCode.VALUE_RANGE_EXCEEDED, f"mode {mode} is not supported (0x6502: CST only)")
+
+    def _watchdog_time(self, value: Value) -> None:
+        """0x2003 written (the master's setting): the watchdog, never below the lockstep floor."""
+        self.watchdog = max(expect_int(value) * 1e-6, self.watchdog_floor)
+        self.sync_timeout = self.watchdog
 
     def _not_enabled(self, _: Value) -> None:
         if self.power.state is State.OPERATION_ENABLED:

@@ -20,7 +20,10 @@ The drive cycle is the SYNC (CiA 301 7.2.5; the SYNC plays the part the tdc driv
 5. limits: an enabled axis outside ``drive.position_limits`` faults (EMCY 0x8612), faster than
    ``drive.velocity_limit`` faults (EMCY 0x8400);
 6. position (encoder counts), velocity (counts/s) and torque actual are updated, the F/T sensor read;
-7. each node sends its synchronous TPDOs.
+7. each node sends its synchronous TPDOs; in lockstep its heartbeat goes by SYNCs too (every
+   0x1017 ms of simulated time, as the tdc drive's goes by commands), so the frames of a lockstep
+   run, and its bus load, do not depend on how fast it ran; the wall-clock timer speaks only while
+   SYNCs stop.
 
 So in lockstep a master that sends its RPDO and then the SYNC gets, in the TPDOs of that SYNC, the
 position after its torque acted for one period: the tdc profile's command -> reply step.
@@ -73,17 +76,18 @@ class Cia402Counters:
     foreign_frames: int = 0
     unknown_frames: int = 0
     saturated: int = 0
+    muted: int = 0              # frames not sent (drive.faults.mute)
     faults: Counter[str] = field(default_factory=Counter)
 
 
-def drive_parameters(cfg: DrivePlantFile) -> DriveParameters:
-    """What the axes' dictionaries take from the drive configuration."""
+def drive_parameters(cfg: DrivePlantFile, lockstep: bool = False) -> DriveParameters:
+    """What the axes' dictionaries take from the drive configuration (and the clock, 0x2004)."""
     d = cfg.drive
     period = 1.0 / cfg.rate_hz
     return DriveParameters(counts_per_rev=d.encoder_counts_per_rev, torque_limit=d.torque_limit,
                            position_limits=d.position_limits, velocity_limit=d.velocity_limit,
                            heartbeat_ms=int(round(d.heartbeat_interval * 1000)), period=period,
-                           watchdog=d.watchdog_periods * period)
+                           watchdog=d.watchdog_periods * period, lockstep=lockstep)
 
 
 class Cia402Drive:
@@ -111,18 +115,44 @@ class Cia402Drive:
         self.watchdog = d.watchdog_periods * self.period
         if mode == "lockstep":
             self.watchdog = max(self.watchdog, LOCKSTEP_WATCHDOG)
-        params = drive_parameters(cfg)
+        params = drive_parameters(cfg, mode == "lockstep")
         self.codec = Codec(d.encoder_counts_per_rev)
         self.encoder = EncoderModel(self.codec)
         self.ft_model = FtSensorModel(d.ft_sensor, lever, cfg.seed)
-        self.axes = [AxisNode(self.node + i, params, send, clock, self.watchdog) for i in range(self.joints)]
-        self.ft = FtSensorNode(d.ft_sensor.node_id, send, clock, self.watchdog, params.heartbeat_ms, self.period)
+        floor = LOCKSTEP_WATCHDOG if mode == "lockstep" else 0.0
+        faults = d.faults
+        self._muted = self._muted_ids(faults.mute, d.ft_sensor.node_id)
+        node_send = self._send_unless_muted if self._muted else send
+        self.axes = [AxisNode(self.node + i, params, node_send, clock, floor) for i in range(self.joints)]
+        self.ft = FtSensorNode(d.ft_sensor.node_id, node_send, clock, self.watchdog, params.heartbeat_ms, self.period)
         self.nodes: list[SlaveNode] = [*self.axes, self.ft]
         self.by_id = {n.node_id: n for n in self.nodes}
         self.by_sdo = {n.sdo_id: n for n in self.nodes}
         self.counters = Cia402Counters()
         self.last_sync: float | None = None
         self.started = clock()
+
+    # -- fault injection (drive.faults: tests of the master's fault reactions) ---------------------
+    def _muted_ids(self, mute: tuple[str, ...], sensor: int) -> frozenset[int]:
+        axes = [self.node + i for i in range(self.joints)]
+        ids: dict[str, list[int]] = {
+            "heartbeat": [0x700 + n for n in (*axes, sensor)], "emcy": [0x080 + n for n in (*axes, sensor)],
+            "tpdo1": [0x180 + n for n in axes], "tpdo2": [0x280 + n for n in axes],
+            "ft_tpdo1": [0x180 + sensor], "ft_tpdo2": [0x280 + sensor]}
+        return frozenset(i for name in mute for i in ids[name])
+
+    def _send_unless_muted(self, can_id: int, data: bytes) -> object:
+        if can_id in self._muted and self.counters.syncs >= self.cfg.drive.faults.mute_after:
+            self.counters.muted += 1
+            return None
+        return self.send(can_id, data)
+
+    def _inject(self, syncs: int) -> None:
+        faults = self.cfg.drive.faults
+        if faults.emcy_at == syncs:
+            self.axes[0].emergency(int(EmcyCode.DRIVE_TEMPERATURE))
+        if faults.fault_at == syncs:
+            self._fault(self.axes[0], FaultCode.INTERNAL, int(EmcyCode.INTERNAL_SOFTWARE))
 
     def start(self) -> None:
         """Power on: every node sends its boot-up message and is PRE-OPERATIONAL."""
@@ -194,15 +224,18 @@ class Cia402Drive:
         for axis, ok in zip(self.axes, accepted):
             if ok:
                 axis.pdo.apply_pending()
+        self._inject(c.syncs)
         if self.mode == "lockstep" or self.last_sync is None:
             dt = self._lockstep_period()
         else:
-            dt = min(max(now - self.last_sync, 0.0), self.watchdog)
+            dt = min(max(now - self.last_sync, 0.0), self.axes[0].watchdog)
         self.last_sync = now
         self._step(dt)
         for node, ok in zip(self.nodes, accepted):
             if ok:
                 node.send_sync_tpdos(now)
+                if self.mode == "lockstep":
+                    node.lockstep_heartbeat(now, dt)
 
     def _lockstep_period(self) -> float:
         od = self.axes[0].od

@@ -58,6 +58,7 @@ class SlaveNode:
         self.emcy_sent: list[tuple[int, int]] = []   # (code, register), for tests and the summary
         self.active_errors: set[int] = set()
         self.next_heartbeat = float("inf")
+        self.syncs_since_heartbeat = 0
         self.sdo_id = cob_id(Service.SDO_RX, node_id)
         self.last_sync: float | None = None
         self.sync_count: int | None = None
@@ -175,6 +176,18 @@ class SlaveNode:
         for can_id, data in frames:
             self.send(can_id, data)
             self.pdo.counters.sent += 1
+
+    def lockstep_heartbeat(self, now: float, period: float) -> None:
+        """Lockstep: a heartbeat every 0x1017 ms of simulated time (that many SYNC periods), and the
+        wall-clock timer pushed back, so that it speaks only while the SYNCs stop."""
+        ms = expect_int(self.od.get(0x1017))
+        if ms <= 0:
+            return
+        self.syncs_since_heartbeat += 1
+        if self.syncs_since_heartbeat >= max(1, round(ms * 1e-3 / period)):
+            self.syncs_since_heartbeat = 0
+            self.send(*nmt.encode_heartbeat(self.node_id, self.nmt_state))
+        self._schedule_heartbeat(now)
 
     # -- EMCY -------------------------------------------------------------------------------------
     def emergency(self, code: int, manufacturer: bytes = bytes(5)) -> None:

@@ -225,14 +225,25 @@ class FtSensorConfig:
     torque_bias: tuple[float, float, float] = (0.0, 0.0, 0.0)
 
 
+MutedFrame = Literal["heartbeat", "emcy", "tpdo1", "tpdo2", "ft_tpdo1", "ft_tpdo2"]
+
+
 @dataclass(frozen=True)
 class FaultInjectionConfig:
-    """Drive-side fault injection for tests: drop or delay replies (seeded)."""
+    """Drive-side fault injection for tests: drop or delay replies (seeded; the tdc drive). The cia402
+    drive can instead stop sending some of its frames, send an EMCY, or fault, at a given SYNC."""
 
     drop_pct: float = field(default=0.0, metadata=_m("replies dropped", "%", ge=0, le=100))
     delay_pct: float = field(default=0.0, metadata=_m("replies delayed", "%", ge=0, le=100))
     delay: float = field(default=0.002, metadata=_m("delay of a delayed reply", "s", ge=0))
     seed: int = 12345
+    mute: tuple[MutedFrame, ...] = ()
+    mute_after: int = field(default=0, metadata=_m("cia402: the frames in mute stop after this many SYNCs", ge=0))
+    emcy_at: int | None = field(
+        default=None, metadata=_m("cia402: the first axis sends EMCY 0x4310 (drive temperature) at this SYNC and "
+                                  "otherwise runs on", ge=1))
+    fault_at: int | None = field(
+        default=None, metadata=_m("cia402: the first axis faults (EMCY 0x6100, internal software) at this SYNC", ge=1))
 
 
 @dataclass(frozen=True)

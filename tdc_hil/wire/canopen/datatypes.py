@@ -68,6 +68,14 @@ def size(data_type: DataType) -> int | None:
     return st.size if st is not None else None
 
 
+def struct_code(data_type: DataType) -> str:
+    """The :mod:`struct` format character of a numeric type (for a PDO compiled into one struct)."""
+    st = _STRUCTS.get(data_type)
+    if st is None:
+        raise CodecError(f"{data_type.name} has no fixed size")
+    return st.format[-1]
+
+
 def bits(data_type: DataType) -> int | None:
     """Bits of a value of ``data_type`` as a PDO mapping entry states them (CiA 301 7.4.8.2)."""
     n = size(data_type)

@@ -17,7 +17,12 @@ position limit        0x8612  CiA 402 positioning controller: reference limit (t
                               position limits 0x607D were left)
 overspeed             0x8400  CiA 402 velocity speed controller (the overspeed trip)
 NMT left OPERATIONAL  0x8100  communication, generic (abort connection option 0x6007 = 1)
+injected (tests)      0x4310  drive temperature (``drive.faults.emcy_at``: an EMCY, no fault)
+injected (tests)      0x6100  internal software (``drive.faults.fault_at``: the drive faults)
 ==================== ======= ================================================================
+
+:func:`describe` names a code for a one-line message: the codes above by name, any other by its
+group of CiA 301 table 21 (0x2xxx current, 0x4xxx temperature, 0x8xxx monitoring, ...).
 
 The manufacturer-specific bytes say which tdc fault it is (:class:`tdc_hil.wire.frames.FaultCode`,
 u8) and the same detail the tdc DRIVE_FAULT frame carries (i16: position in mrad, velocity in
@@ -51,6 +56,36 @@ class EmcyCode(enum.IntEnum):
     RPDO_TIMEOUT = 0x8250
     VELOCITY_CONTROLLER = 0x8400
     REFERENCE_LIMIT = 0x8612
+    DRIVE_TEMPERATURE = 0x4310
+    INTERNAL_SOFTWARE = 0x6100
+
+
+_GROUPS = {0x0: "error reset or no error", 0x1: "generic error", 0x2: "current", 0x3: "voltage", 0x4: "temperature",
+           0x5: "device hardware", 0x6: "device software", 0x7: "additional modules", 0x8: "monitoring",
+           0x9: "external error", 0xF: "additional functions"}
+_NAMES = {
+    EmcyCode.NO_ERROR: "error reset or no error",
+    EmcyCode.COMMUNICATION: "communication (SYNC or RPDO missing, or NMT left OPERATIONAL)",
+    EmcyCode.HEARTBEAT: "life guard or heartbeat error",
+    EmcyCode.PDO_LENGTH: "PDO not processed due to length error",
+    EmcyCode.PDO_LENGTH_EXCEEDED: "PDO length exceeded",
+    EmcyCode.SYNC_LENGTH: "unexpected SYNC data length",
+    EmcyCode.RPDO_TIMEOUT: "RPDO timeout",
+    EmcyCode.VELOCITY_CONTROLLER: "velocity speed controller (overspeed)",
+    EmcyCode.REFERENCE_LIMIT: "reference limit (software position limit)",
+    EmcyCode.DRIVE_TEMPERATURE: "drive temperature",
+    EmcyCode.INTERNAL_SOFTWARE: "internal software",
+}
+
+
+def describe(code: int) -> str:
+    """What an emergency error code means, in a few words (its group for a code not in the table)."""
+    name = _NAMES.get(code)  # type: ignore[call-overload]
+    if name is not None:
+        return str(name)
+    if code & 0xFF00 == 0xFF00:
+        return "device specific"
+    return _GROUPS.get(code >> 12, "reserved")
 
 
 class ErrorRegister(enum.IntFlag):

@@ -57,6 +57,8 @@ RATED_TORQUE_MNM = 10_000        # 0x6076: 10 Nm, so 0x6071/0x6077 count 0.01 Nm
 TORQUE_HIRES_LSB = 1e-5          # Nm per count of 0x2000/0x2001 (the tdc frame's TORQUE_SCALE)
 FORCE_LSB = 0.02                 # N per count of the F/T forces (the tdc FT_FORCE frame's)
 MOMENT_LSB = 0.001               # Nm per count of the F/T moments (the tdc FT_TORQUE frame's)
+CLOCK_REALTIME = 0               # 0x2004: a SYNC advances the plant by the wall time since the last one
+CLOCK_LOCKSTEP = 1               # 0x2004: a SYNC advances the plant by exactly one period (0x60C2)
 TARE_SIGNATURE = 0x65726174      # "tare" in ASCII, little-endian (as 0x1010's "save")
 DRIVE_NAME = "tdc-hil CiA 402 servo drive (simulated)"
 FT_NAME = "tdc-hil 6-axis F/T sensor (simulated)"
@@ -79,6 +81,7 @@ An RPDO received is applied at the next SYNC, at which the drive advances one pe
 its synchronous TPDOs. Remap in PRE-OPERATIONAL only, the new mapping takes effect at NMT start.
 Quick stop option code 0: torque off, brake on, SWITCH ON DISABLED. The fault reaction is the same
 and ends in FAULT at once. The holding brake holds the joints unless every axis is OPERATION ENABLED.
+0x2003 watchdog time (us, writable), 0x2004 clock (0 realtime, 1 lockstep: one period per SYNC).
 EMCY: 0x8100 SYNC missing for 0x2003 (or NMT left OPERATIONAL with 0x6007 = 1), 0x8250 RPDO missing
 for 0x2003, 0x8210 RPDO of the wrong length (not applied, no fault), 0x8612 software position limit
 0x607D left, 0x8400 overspeed (0x2002). Manufacturer bytes: tdc fault code u8, detail i16.
@@ -313,6 +316,7 @@ class DriveParameters:
     heartbeat_ms: int = 100
     period: float = 0.001                     # s
     watchdog: float = 0.1                     # s
+    lockstep: bool = False                    # 0x2004: the drive's clock
 
     @property
     def max_torque_permille(self) -> int:
@@ -347,8 +351,13 @@ def drive_dictionary(p: DriveParameters = DriveParameters()) -> ObjectDictionary
             unit="0.01 mNm", doc="the applied torque in 1e-5 Nm (after the max torque limit)"),
         var(0x2002, "Velocity limit", DataType.UNSIGNED32, Access.RO, p.counts(p.velocity_limit), unit="inc/s",
             doc="overspeed trip: faster than this faults the drive (EMCY 0x8400)"),
-        var(0x2003, "Watchdog time", DataType.UNSIGNED32, Access.RO, int(round(p.watchdog * 1e6)), unit="us",
-            doc="no SYNC (EMCY 0x8100) or no RPDO (EMCY 0x8250) for this long in OPERATION ENABLED faults the drive"),
+        var(0x2003, "Watchdog time", DataType.UNSIGNED32, Access.RW, int(round(p.watchdog * 1e6)), unit="us",
+            low=1000, high=60_000_000,
+            doc="no SYNC (EMCY 0x8100) or no RPDO (EMCY 0x8250) for this long in OPERATION ENABLED faults the drive "
+                "(a lockstep drive waits at least 0.5 s)"),
+        var(0x2004, "Clock", DataType.UNSIGNED8, Access.RO, CLOCK_LOCKSTEP if p.lockstep else CLOCK_REALTIME,
+            doc="what a SYNC advances the plant by: 0 the wall time since the previous SYNC (realtime, as a real "
+                "drive), 1 exactly one interpolation period 0x60C2 (lockstep, a simulation)"),
         var(0x603F, "Error code", DataType.UNSIGNED16, Access.RO, 0, pdo_mappable=True),
         var(0x6007, "Abort connection option code", DataType.INTEGER16, Access.RW, 2, low=0, high=3,
             doc="NMT leaves OPERATIONAL while the power stage is on: 0 nothing, 1 fault, 2 disable voltage, "

@@ -8,6 +8,7 @@ entries are supported (every object of this bench is 8, 16 or 32 bits), so a map
 
 from __future__ import annotations
 
+import struct
 from dataclasses import dataclass
 
 from tdc_hil.errors import CodecError
@@ -65,6 +66,8 @@ class PdoLayout:
         self.length = sum(self.sizes)
         if self.length * 8 > MAX_PDO_BITS:
             raise CodecError(f"PDO of {self.length * 8} bits (at most {MAX_PDO_BITS})")
+        self.struct = struct.Struct("<" + "".join(datatypes.struct_code(dt) for _, _, dt in self.entries))
+        """The whole PDO as one precompiled struct (the 1 kHz path packs and unpacks with it in one call)."""
 
     def pack(self, values: list[Value]) -> bytes:
         return b"".join(datatypes.encode(dt, v) for (_, _, dt), v in zip(self.entries, values))
