@@ -74,7 +74,10 @@ def cmd_run(args: argparse.Namespace) -> int:
         from tdc_hil.loop.bench import default_experiment
 
         path = str(default_experiment())
-    exp = load_experiment(path, args.set, selected)
+    overrides = list(args.set or [])
+    if args.profile:
+        overrides.append(f"drive.profile={args.profile}")
+    exp = load_experiment(path, overrides, selected)
     names = selected or exp.experiment.controllers or tuple(
         n for n in CONTROLLER_NAMES if getattr(exp.controllers, n) is not None)
     for n in names:
@@ -84,7 +87,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     with StopFlag() as stop:
         results, notes, fault = run_experiment(
             exp, names, spec, mode, args.drive, out_dir=args.out, log=not args.no_log,
-            stop_requested=stop, experiment_path=str(path), overrides=list(args.set or []))
+            stop_requested=stop, experiment_path=str(path), overrides=overrides)
     for note in dict.fromkeys(notes):
         print(f"tdc-hil: note: {note}", file=sys.stderr)
     if args.json:
@@ -241,6 +244,9 @@ def build_parser() -> ArgumentParser:
     r.add_argument("--mode", choices=("realtime", "lockstep"),
                    help="default: lockstep embedded, realtime on a bus")
     r.add_argument("--drive", choices=("spawn", "external"), default="spawn")
+    r.add_argument("--profile", choices=("tdc", "cia402"),
+                   help="the drive profile: tdc (the bench's frames) or cia402 (CANopen CiA 402, cyclic synchronous "
+                        "torque); overrides drive.profile of the experiment (default tdc)")
     r.add_argument("--out", help="directory for the MCAP logs (default: logs/)")
     r.add_argument("--no-log", action="store_true", help="do not write MCAP")
     r.add_argument("--json", action="store_true", help="print one JSON document on stdout")

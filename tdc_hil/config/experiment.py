@@ -263,6 +263,10 @@ class DriveConfig:
     encoder_counts_per_rev: int = field(default=1 << 20, metadata=_m("", "counts/rev", ge=16, le=1 << 24))
     brake_when_disabled: bool = True
     heartbeat_interval: float = field(default=0.1, metadata=_m("", "s", gt=0))
+    cia402_torque: Literal["auto", "standard"] = field(
+        default="auto", metadata=_m("the cia402 master's torque objects: auto (0x2000/0x2001, 1e-5 Nm, on a tdc-hil "
+                                    "drive; CiA 402's 0x6071/0x6077, per mille of 0x6076, on any other) or standard "
+                                    "(0x6071/0x6077 always)"))
     ft_sensor: FtSensorConfig = FtSensorConfig()
     faults: FaultInjectionConfig = FaultInjectionConfig()
 
@@ -506,6 +510,9 @@ class RuntimeConfig:
         default=None, metadata=_m("consecutive missed replies before abort (null: 10 ms worth)", ge=1)
     )
     handshake_timeout: float = field(default=10.0, metadata=_m("wait for the drive's heartbeat", "s", gt=0))
+    heartbeat_timeout: float | None = field(
+        default=None, metadata=_m("cia402: a drive node whose heartbeat is not heard for this long is lost (null: 3 "
+                                  "drive.heartbeat_interval; simulated time in lockstep)", "s", gt=0))
     drive_start_timeout: float = field(
         default=120.0, metadata=_m("a spawned drive: wait this long for its process to open the bus (then the "
                                    "handshake timeout runs)", "s", gt=0))

@@ -35,6 +35,7 @@ from tdc_hil.host import procfs, rt
 from tdc_hil.laws import ControlLaw, make_law
 from tdc_hil.logs.metrics import TrackingError, error_unit
 from tdc_hil.logs.writer import McapSink
+from tdc_hil.loop.cia402.profile import Cia402Profile
 from tdc_hil.loop.clock import Clock, PerfClock
 from tdc_hil.loop.controller import ControllerNode, Mode, TickSink
 from tdc_hil.loop.link import Link
@@ -80,20 +81,27 @@ def embedded_drive(exp: Experiment, mode: Mode, clock: Clock,
 
     ``threaded``: the drive runs in its own thread (realtime on the real clock); otherwise it is
     serviced cooperatively by the pump (lockstep, or any run on a simulated clock)."""
+    from firmware_sim.cia402 import Cia402Drive
     from firmware_sim.drive import DriveNode
     from firmware_sim.main import DRIVE_PRIORITY, DriveLoop
 
     channel = embedded_channel()
     ctl = open_embedded(channel)
     drv = open_embedded(channel)
-    node = DriveNode(drive_file_for(exp), drv.send, clock.now, mode)
+    node: DriveNode | Cia402Drive
+    if exp.drive.profile == "cia402":
+        node = Cia402Drive(drive_file_for(exp), drv.send, clock.now, mode)
+        node.start()          # boot-up messages; PRE-OPERATIONAL
+    else:
+        node = DriveNode(drive_file_for(exp), drv.send, clock.now, mode)
     loop = DriveLoop(drv, node)
     pump: Callable[[], None] | None = None
     thread = None
     if not threaded:
         def pump() -> None:
             loop.service(0.0)
-        node.heartbeat()
+        if isinstance(node, DriveNode):
+            node.heartbeat()
     else:
         priority = DRIVE_PRIORITY if exp.runtime.realtime_priority > 0 else 0
 
@@ -128,7 +136,8 @@ def spawned_drive(exp: Experiment, spec: BusSpec, mode: Mode) -> Iterator[DriveH
         log = open(log_path, "w+b")  # noqa: SIM115 - closed in stop()
         ready = os.path.join(tmp, "ready")
         cmd = [sys.executable, "-m", "firmware_sim", "--bus", spec.text, "--plant", plant_file,
-               "--mode", mode, "--rate", repr(exp.experiment.rate_hz), "--exit-with-parent", "--ready-file", ready]
+               "--mode", mode, "--profile", exp.drive.profile, "--rate", repr(exp.experiment.rate_hz),
+               "--exit-with-parent", "--ready-file", ready]
         proc = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL)
 
         def stop() -> str:
@@ -208,7 +217,9 @@ def run_one(exp: Experiment, controller: str, spec: BusSpec, mode: Mode, drive: 
 
 
 def make_profile(exp: Experiment, link: Link, mode: Mode) -> DriveProfile:
-    """The experiment's drive profile on ``link``."""
+    """The experiment's drive profile (``drive.profile``) on ``link``."""
+    if exp.drive.profile == "cia402":
+        return Cia402Profile(exp, link, mode)
     return TdcProfile(exp, link, mode)
 
 
