@@ -216,7 +216,9 @@ class PdoEngine:
         """An RPDO frame arrived; True if it was accepted (applied, or kept for the SYNC)."""
         self.counters.received += 1
         try:
-            values = pdo.layout.unpack(data)
+            if len(data) != pdo.layout.length:
+                raise CodecError(f"PDO of {len(data)} bytes, mapping needs {pdo.layout.length}")
+            values: list[Value] = list(pdo.layout.struct.unpack(data))
         except CodecError:
             self.counters.bad_length += 1
             self.counters.rejected[pdo.number] = self.counters.rejected.get(pdo.number, 0) + 1
@@ -249,7 +251,8 @@ class PdoEngine:
 
     # -- TPDOs -----------------------------------------------------------------------------------
     def _data(self, pdo: Pdo) -> bytes:
-        return pdo.layout.pack([self.od.get(i, s) for i, s, _ in pdo.layout.entries])
+        get = self.od.get
+        return pdo.layout.struct.pack(*[get(i, s) for i, s, _ in pdo.layout.entries])
 
     def after_sync(self, counter: int | None, now: float) -> list[tuple[int, bytes]]:
         """The synchronous TPDOs due after this SYNC (the device has updated its values)."""

@@ -7,7 +7,15 @@ A TPDO carries no counter, so TPDOs are matched to SYNCs by when and in which or
    just before each SYNC);
 2. a node sends the TPDOs of one SYNC in a fixed order (TPDO1, TPDO2) and the sets of successive
    SYNCs one after the other: a TPDO later in that order than the node's previous one continues the
-   previous one's set; any other begins the set of the newest SYNC.
+   previous one's set; any other begins the node's next set;
+3. a node answers every SYNC: its next set answers the SYNC after the one its previous set answered
+   (never one not yet sent). So a set that comes late, even many periods late after a stall, is
+   known for what it is and not applied: the tick's measurement is held and marked stale, as for a
+   lost one. Taking the newest set for the newest SYNC instead would hand the law a position one
+   period old as if it were new. The price: a node that really skips a SYNC (a frame lost on the
+   way) stays one set behind, every tick misses its set, and the run fails safe after
+   ``runtime.max_missed_replies`` SYNCs, as for a drive that stopped answering. On CAN a frame
+   is not lost silently, and in lockstep a node answers every SYNC it gets before the next is sent.
 
 A TPDO of an older SYNC than the one in flight is late (``late_replies``, once per SYNC) and not
 applied; a second copy for the same SYNC is a duplicate. The tick is complete when every TPDO of
@@ -256,7 +264,12 @@ class Cia402Tracker:
             self.counters["bad_pdos"] += 1
             return False
         self.counters["tpdos"] += 1
-        belongs = tpdos.last_set if index > tpdos.last_index and tpdos.last_set >= 0 else self.sync
+        if tpdos.last_set < 0:
+            belongs = self.sync
+        elif index > tpdos.last_index:
+            belongs = tpdos.last_set
+        else:
+            belongs = min(tpdos.last_set + 1, self.sync)
         tpdos.last_index, tpdos.last_set = index, belongs
         bit = 1 << index
         if belongs == self.sync and tpdos.got & bit:
@@ -348,8 +361,8 @@ class Cia402Tracker:
                 if now - heard.at > timeout:
                     return self._lost(node, now - heard.at, "")
         if self.incomplete_in_row >= self.max_missed:
-            return (f"drive node {self.axes[0]} lost: {', '.join(self.missing)} missing {self.incomplete_in_row} "
-                    f"SYNCs in a row (at SYNC {self.sync})")
+            return (f"drive node {self.axes[0]} lost: {', '.join(self.missing)} missing (late or not sent) "
+                    f"{self.incomplete_in_row} SYNCs in a row (at SYNC {self.sync})")
         return None
 
     def _lost(self, node: int, silent: float, basis: str) -> str:
