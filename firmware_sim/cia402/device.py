@@ -9,7 +9,8 @@ selects it. The axes are nodes ``drive.node_id``, ``+1``, ...; the F/T sensor is
 The drive cycle is the SYNC (CiA 301 7.2.5; the SYNC plays the part the tdc drive's command does):
 
 1. every node checks the SYNC (length and counter, see :mod:`.slave`); the first axis's answer
-   decides whether the plant steps;
+   decides whether the plant steps, and only in OPERATIONAL (a SYNC in PRE-OPERATIONAL, before a
+   master has configured the SYNC counter, say, is consumed and changes nothing);
 2. each axis that accepted it applies the synchronous RPDOs received since the previous SYNC
    (controlword, target torque, mode);
 3. dt is the lockstep period (the first axis's 0x60C2) or, in realtime, the wall time since the
@@ -68,6 +69,7 @@ class Cia402Counters:
     syncs: int = 0
     bad_syncs: int = 0
     ignored_syncs: int = 0      # no node consumes SYNC now (STOPPED or booting)
+    idle_syncs: int = 0         # consumed in PRE-OPERATIONAL: no drive cycle
     rpdos: int = 0
     bad_rpdos: int = 0
     sdo_requests: int = 0
@@ -203,8 +205,11 @@ class Cia402Drive:
             self.counters.foreign_frames += 1
             return
         self.counters.nmt_commands += 1
+        was = self.axes[0].nmt_state
         for node in targets:
             node.handle_nmt(request.command)
+        if self.axes[0].nmt_state is nmt.NmtState.OPERATIONAL and was is not nmt.NmtState.OPERATIONAL:
+            self.last_sync = None    # a new master's first SYNC advances one period, not the pause before it
 
     # -- the drive cycle ------------------------------------------------------------------------
     def _sync(self, data: bytes) -> None:
@@ -217,10 +222,13 @@ class Cia402Drive:
             else:
                 c.ignored_syncs += 1
             return
-        c.syncs += 1
         if not accepted[0]:
             c.bad_syncs += 1
             return
+        if self.axes[0].nmt_state is not nmt.NmtState.OPERATIONAL:
+            c.idle_syncs += 1        # PRE-OPERATIONAL: no PDOs, so no drive cycle (and no plant step)
+            return
+        c.syncs += 1
         for axis, ok in zip(self.axes, accepted):
             if ok:
                 axis.pdo.apply_pending()
@@ -309,6 +317,7 @@ class Cia402Drive:
     def summary(self) -> str:
         c = self.counters
         return (f"{c.syncs} SYNCs, {c.rpdos} RPDOs ({c.bad_rpdos} refused), {c.bad_syncs} bad SYNCs, "
+                f"{c.idle_syncs} SYNCs in PRE-OPERATIONAL, "
                 f"{c.sdo_requests} SDO requests, {c.nmt_commands} NMT, {c.unknown_frames} unknown, "
                 f"{c.foreign_frames} foreign, faults {dict(c.faults) or 'none'}")
 
