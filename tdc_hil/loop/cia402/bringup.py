@@ -34,13 +34,15 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
+from typing import Protocol
 
+from tdc_hil.config.experiment import Experiment
 from tdc_hil.errors import BenchFault, BenchTimeout, CodecError, DriveConfigError, UserError
 from tdc_hil.loop.cia402 import objects as o
 from tdc_hil.loop.cia402.objects import Obj, PdoPlan, SyncSettings, TorqueObjects
-from tdc_hil.loop.cia402.replies import OPERATION_ENABLED, OPERATION_ENABLED_MASK, Layout
+from tdc_hil.loop.cia402.replies import OPERATION_ENABLED, OPERATION_ENABLED_MASK, Cia402Tracker, Layout
 from tdc_hil.loop.cia402.sdo import SdoClient, SdoTimeout
+from tdc_hil.loop.link import Link
 from tdc_hil.wire.canopen import nmt
 from tdc_hil.wire.canopen.cia402 import CONTROLWORD, FAULT_RESET_BIT, Command, State, StatusBit, state_of
 from tdc_hil.wire.canopen.datatypes import DataType
@@ -50,8 +52,24 @@ from tdc_hil.wire.canopen.od import CLOCK_LOCKSTEP
 from tdc_hil.wire.canopen.sdo import AbortCode
 from tdc_hil.wire.canopen.sdo_client import SdoAborted, abort_text
 
-if TYPE_CHECKING:
-    from tdc_hil.loop.cia402.profile import Cia402Profile
+
+class Cia402Profile(Protocol):
+    """What bring-up and disable use of the profile (:class:`~tdc_hil.loop.cia402.profile.Cia402Profile`)."""
+
+    exp: Experiment
+    link: Link
+    mode: str
+    axes: list[int]
+    sensor: int
+    tracker: Cia402Tracker
+    notes: list[str]
+    sync_overflow: int
+
+    def send_cycle(self, controlword: int, torques: list[float]) -> float: ...
+
+    def await_reply(self, until: float) -> float | None: ...
+
+    def use_torque(self, torque: TorqueObjects) -> None: ...
 
 FIND_TRY = 0.1          # s per SDO read of 0x1000 while looking for a node
 STATE_TIMEOUT = 0.5     # s for the statusword to follow a controlword
