@@ -53,7 +53,7 @@ from tdc_hil.wire.canopen.sdo import AbortCode
 from tdc_hil.wire.canopen.sdo_client import SdoAborted, abort_text
 
 
-class Cia402Profile(Protocol):
+class Master(Protocol):
     """What bring-up and disable use of the profile (:class:`~tdc_hil.loop.cia402.profile.Cia402Profile`)."""
 
     exp: Experiment
@@ -70,6 +70,7 @@ class Cia402Profile(Protocol):
     def await_reply(self, until: float) -> float | None: ...
 
     def use_torque(self, torque: TorqueObjects) -> None: ...
+
 
 FIND_TRY = 0.1          # s per SDO read of 0x1000 while looking for a node
 STATE_TIMEOUT = 0.5     # s for the statusword to follow a controlword
@@ -103,7 +104,7 @@ def _show(obj: Obj, value: int) -> str:
 class Session:
     """One bring-up: the profile, an SDO client per node, and what was found."""
 
-    def __init__(self, p: Cia402Profile) -> None:
+    def __init__(self, p: Master) -> None:
         self.p = p
         rt = p.exp.runtime
         timeout = max(0.5, rt.lockstep_timeout)
@@ -358,7 +359,7 @@ def _left(state: State | None) -> Callable[[int], bool]:
     return lambda word: state_of(word) is not state
 
 
-def bring_up(p: Cia402Profile, stop_requested: Callable[[], bool]) -> None:
+def bring_up(p: Master, stop_requested: Callable[[], bool]) -> None:
     """Steps 1-7 of the module; the first sample is in ``p.reply`` afterwards."""
     s = Session(p)
     s.find(p.exp.runtime.handshake_timeout, stop_requested)
@@ -384,7 +385,7 @@ def bring_up(p: Cia402Profile, stop_requested: Callable[[], bool]) -> None:
     p.tracker.start()
 
 
-def disable(p: Cia402Profile) -> None:
+def disable(p: Master) -> None:
     """Quick stop, then disable voltage (each in RPDO1 with zero torque and a SYNC), then NMT enter
     PRE-OPERATIONAL. Best effort: the drive's SYNC/RPDO watchdog covers the case where none is heard."""
     tracker = p.tracker
