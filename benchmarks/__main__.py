@@ -3,7 +3,8 @@
 On each transport available (embedded; udp_multicast in a private network namespace; SocketCAN
 where a vcan0 exists) it measures the floors (a bare 1 kHz deadline loop; a bare python-can echo
 with the bench's frame count), the product (1 kHz realtime runs of each law with logging on and
-off), lockstep throughput, CPU per tick of each process, and in-process costs (step() per law,
+off), lockstep throughput, CPU per tick of each process, the two drive profiles (tdc, cia402) side
+by side (realtime rtt and lateness, lockstep throughput), and in-process costs (step() per law,
 codec per frame, the logger's share of a tick, MCAP bytes per minute), then the ratios of product
 over floor and the issue's targets, met or not. Raw percentiles are all kept in the JSON so the next
 run can be compared with this one. Figures, not tests: nothing here fails on a slow machine.
@@ -70,9 +71,12 @@ TIMING_RUN_LIMITS = ["--set", "drive.watchdog_periods=1000", "--set", "runtime.m
                      "--set", "drive.velocity_limit=1000", "--set", "drive.position_limits=[-1000, 1000]"]
 
 
-def product(bus: str | None, law: str, seconds: float, logging: bool, out: str) -> dict[str, Any]:
+def product(bus: str | None, law: str, seconds: float, logging: bool, out: str,
+            profile: str = "tdc") -> dict[str, Any]:
     args = ["run", "-e", S4 if law != "ifbic" else S4.replace("paper_s4", "paper_s3"), "-c", law, "--mode", "realtime",
-            "--set", f"experiment.duration={seconds}", *TIMING_RUN_LIMITS, "--out", out]
+            "--set", f"experiment.duration={seconds}", *TIMING_RUN_LIMITS, "--out", out, "--profile", profile]
+    if profile == "cia402":
+        args += ["--set", "runtime.heartbeat_timeout=60"]   # a stall must not end a timing run (as the trips)
     if bus:
         args += ["--bus", bus]
     if not logging:
@@ -107,10 +111,11 @@ def logging_ab(bus: str | None, pairs: int, seconds: float, out: str) -> dict[st
             "ratio_on_over_off": float(f"{med['on'] / med['off']:.4g}") if med["off"] else None}
 
 
-def lockstep(bus: str | None, seconds: float, repeats: int = 3) -> dict[str, Any]:
+def lockstep(bus: str | None, seconds: float, repeats: int = 3, profile: str = "tdc") -> dict[str, Any]:
     """Lockstep throughput: the median of ``repeats`` runs (a shared host's noise moves single 10 s
     runs by +-15 %: 17.0k-23.8k ticks/s in five runs in a row); every run is kept in ``runs``."""
-    args = ["run", "-e", S4, "-c", "tdcivf", "--mode", "lockstep", "--no-log", "--set", f"experiment.duration={seconds}"]
+    args = ["run", "-e", S4, "-c", "tdcivf", "--mode", "lockstep", "--no-log", "--set", f"experiment.duration={seconds}",
+            "--profile", profile]
     if bus:
         args += ["--bus", bus]
     runs = []
@@ -120,7 +125,8 @@ def lockstep(bus: str | None, seconds: float, repeats: int = 3) -> dict[str, Any
             return run
         t = run["timing"]
         runs.append({"ticks": run["ticks"], "ticks_per_s": t["rate_hz"], "realtime_factor": t["realtime_factor"],
-                     "rtt_us": t["rtt_us"], "cpu_us_per_tick": t.get("cpu_us_per_tick")})
+                     "rtt_us": t["rtt_us"], "cpu_us_per_tick": t.get("cpu_us_per_tick"),
+                     "bus_load_pct": run.get("bus_load_pct"), "max_abs_error_rad": run.get("max_abs_error_rad")})
     median = sorted(runs, key=lambda r: r["ticks_per_s"])[len(runs) // 2]
     return {**median, "of": f"median of {len(runs)} runs", "runs": runs}
 
@@ -148,6 +154,25 @@ def transport(name: str, bus: str | None, iface: tuple[str, str], quick: bool, t
         out["logging_ab"] = logging_ab(bus, pairs, secs, tmp)
     log(f"{name}: lockstep throughput")
     out["lockstep"] = lockstep(bus, 2.0 if quick else 10.0)
+    return out
+
+
+PROFILES = ("tdc", "cia402")
+
+
+def compare_profiles(name: str, bus: str | None, quick: bool, tmp: str) -> dict[str, Any]:
+    """The two drive profiles side by side on one transport, interleaved: a realtime TDCIVF run each
+    (logging off: rtt, lateness, CPU per tick, bus load) and lockstep throughput (median of three runs;
+    one in --quick). The lockstep errors must be equal (the cia402 profile loses no resolution)."""
+    seconds = 2.0 if quick else 10.0
+    repeats = 1 if quick else 3
+    out: dict[str, Any] = {"seconds": seconds}
+    for profile in PROFILES:
+        log(f"{name}: profile {profile}: realtime {seconds:g} s, lockstep x{repeats}")
+        out[profile] = {"realtime": product(bus, "tdcivf", seconds, False, tmp, profile),
+                        "lockstep": lockstep(bus, seconds, repeats, profile)}
+    errors = [out[p]["lockstep"].get("max_abs_error_rad") for p in PROFILES]
+    out["lockstep_errors_equal"] = None if None in errors else errors[0] == errors[1]
     return out
 
 
@@ -206,6 +231,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--quick", action="store_true", help="short runs (under a minute)")
     ap.add_argument("--json", help="write the full result here")
     ap.add_argument("--skip", action="append", default=[], choices=("embedded", "udp_multicast", "socketcan"))
+    ap.add_argument("--only", choices=("profiles",),
+                    help="profiles: only the two drive profiles side by side on each transport (4 min; --quick 1)")
     args = ap.parse_args(argv)
 
     from tdc_hil.host.netns import isolated_command, namespace_is_isolated
@@ -214,6 +241,9 @@ def main(argv: list[str] | None = None) -> int:
         # multicast never leaves a private namespace: re-run this very command inside one
         cmd = isolated_command([sys.executable, "-m", "benchmarks", *(argv if argv is not None else sys.argv[1:])])
         return subprocess.call(cmd, cwd=ROOT)
+
+    if args.only == "profiles":
+        return _profiles_only(args)
 
     from benchmarks import floors, micro
 
@@ -242,6 +272,7 @@ def main(argv: list[str] | None = None) -> int:
                 continue
             t = transport(name, bus, iface, args.quick, tmp)
             t["ratios"] = ratios(t, result["floor_deadline_loop"])
+            t["profiles"] = compare_profiles(name, bus, args.quick, tmp)
             result["transports"][name] = t
     result["targets"] = targets(result)
     result["elapsed_s"] = round(time.time() - started, 1)
@@ -251,6 +282,57 @@ def main(argv: list[str] | None = None) -> int:
         log(f"wrote {args.json}")
     print(render(result))
     return 0
+
+
+def _transports(skip: list[str]) -> list[tuple[str, str | None]]:
+    plan: list[tuple[str, str | None]] = [("embedded", None)]
+    if "udp_multicast" not in skip:
+        plan.append(("udp_multicast", UDP))
+    if _socketcan_available() is None and "socketcan" not in skip:
+        plan.append(("socketcan", "vcan0"))
+    return [(n, b) for n, b in plan if n not in skip]
+
+
+def _profiles_only(args: argparse.Namespace) -> int:
+    started = time.time()
+    result: dict[str, Any] = {"machine": machine(), "quick": args.quick, "only": "profiles", "transports": {}}
+    with tempfile.TemporaryDirectory(prefix="tdc-hil-bench-") as tmp:
+        for name, bus in _transports(args.skip):
+            result["transports"][name] = {"bus": bus or "embedded",
+                                          "profiles": compare_profiles(name, bus, args.quick, tmp)}
+    result["elapsed_s"] = round(time.time() - started, 1)
+    if args.json:
+        Path(args.json).write_text(json.dumps(result, indent=2) + "\n")
+        log(f"wrote {args.json}")
+    m = result["machine"]
+    print("\n".join([f"machine: {m['cpu'] or '?'}, {m['cores']} cores, Linux {m['kernel']}, Python {m['python']} "
+                     f"({'quick' if args.quick else 'full'} profiles run, {result['elapsed_s']} s)", "",
+                     *render_profiles(result)]))
+    return 0
+
+
+def render_profiles(r: dict[str, Any]) -> list[str]:
+    """The drive profiles' table: realtime timing and lockstep throughput of each, per transport."""
+    lines = ["| transport | profile | realtime lateness p50 / p99 / max us | rtt p50 / p99 us | lost | CPU us/tick "
+             "ctl / drive | bus % | lockstep ticks/s (x real time) |", "|---|---|---|---|---|---|---|---|"]
+    for name, t in r["transports"].items():
+        for profile in PROFILES:
+            entry = t.get("profiles", {}).get(profile)
+            if not entry:
+                continue
+            rt_run, ls = entry["realtime"], entry["lockstep"]
+            tm = rt_run.get("timing")
+            if not tm:
+                lines.append(f"| {name} | {profile} | {rt_run.get('error')} | | | | | |")
+                continue
+            la, rtt = tm["lateness_us"], tm["rtt_us"]
+            cpu = tm.get("cpu_us_per_tick") or {}
+            each = ", ".join(_fmt(x.get("ticks_per_s")) for x in ls.get("runs", []))
+            lines.append(f"| {name} | {profile} | {_fmt(la['p50'])} / {_fmt(la['p99'])} / {_fmt(la['max'])} | "
+                         f"{_fmt(rtt['p50'])} / {_fmt(rtt['p99'])} | {tm['lost_replies']} | "
+                         f"{_fmt(cpu.get('controller'))} / {_fmt(cpu.get('drive'))} | {_fmt(rt_run.get('bus_load_pct'))} | "
+                         f"{_fmt(ls.get('ticks_per_s'))} ({_fmt(ls.get('realtime_factor'))}; {each}) |")
+    return lines
 
 
 def _socketcan_available() -> str | None:
@@ -321,6 +403,8 @@ def render(r: dict[str, Any]) -> str:
         lines.append(f"| {name} | {_fmt(ls.get('ticks_per_s'))} ({each}) | {_fmt(ls.get('realtime_factor'))} | "
                      f"{_fmt(ra.get('lateness_p99_over_echo_floor'))}, {_fmt(ra.get('rtt_p50_over_echo_floor'))}, "
                      f"{_fmt(ra.get('rtt_p99_over_echo_floor'))} |")
+    lines.append("")
+    lines += render_profiles(r)
     mi = r["micro"]
     lines.append("")
     lines.append("step() us (best of 5): " + ", ".join(f"{k} {_fmt(v['best'])}" for k, v in mi["step_us"].items())

@@ -31,6 +31,11 @@ def test_quick_benchmark_runs_and_has_the_keys(tmp_path: Path) -> None:
         assert "log_off" in t["product"]["tdcivf"]
         assert t["lockstep"]["ticks_per_s"] > 0 and t["lockstep"]["realtime_factor"] > 0
         assert len(t["lockstep"]["runs"]) == 3                          # the median of three, each kept
+        for profile in ("tdc", "cia402"):                             # the two drive profiles side by side
+            entry = t["profiles"][profile]
+            assert entry["realtime"]["ticks"] > 0 and entry["realtime"]["timing"]["rtt_us"]["p50"] > 0
+            assert entry["lockstep"]["ticks_per_s"] > 0
+        assert t["profiles"]["lockstep_errors_equal"] is True
         assert set(t["ratios"]) == {"lateness_p99_over_loop_floor", "lateness_p99_over_echo_floor",
                                     "rtt_p50_over_echo_floor", "rtt_p99_over_echo_floor"}
     assert r["transports"]["udp_multicast"]["product"]["tdcivf"]["log_on"]["timing"]["cpu_us_per_tick"]["drive"] > 0
@@ -41,4 +46,4 @@ def test_quick_benchmark_runs_and_has_the_keys(tmp_path: Path) -> None:
     assert any(row["target"].startswith("logging on/off") for row in r["targets"])
     assert "socketcan" in r["transports"]
     assert len(r["targets"]) >= 9 and all("met" in t for t in r["targets"])
-    assert "| target |" in proc.stdout
+    assert "| target |" in proc.stdout and "| transport | profile |" in proc.stdout

@@ -20,7 +20,7 @@ from typing import Any
 
 import numpy as np
 import pytest
-from conftest import EXPERIMENTS, S4, cli, cli_json
+from conftest import EXPERIMENTS, S4, assert_one_line_error, cli, cli_json
 
 import tdc_hil.loop.bench as bench
 from firmware_sim.cia402.dictionary import LiveDictionary
@@ -318,6 +318,51 @@ def test_a_drive_that_cannot_run_the_profile_is_refused_before_anything_is_enabl
     assert not [d for fid, d in tx if fid == 0x201] and not [d for fid, d in tx if fid == 0x080]   # no RPDO, no SYNC
     assert not [d for fid, d in tx if fid == 0x601 and d[0] >> 5 == 1 and d[1:3] == b"\x40\x60"]  # no controlword
     assert b"\x01\x01" not in [d for fid, d in tx if fid == 0x000]                                  # no NMT start
+
+
+def _eds(tmp_path: Path, name: str, edit: Callable[[str], str]) -> str:
+    text = (EXPERIMENTS.parent / "tdc_hil_drive.eds").read_text()
+    out = tmp_path / name
+    out.write_text(edit(text))
+    return str(out)
+
+
+def _section(text: str, section: str, key: str, value: str) -> str:
+    head = f"[{section}]\n"
+    start = text.index(head)
+    end = text.index("\n\n", start)
+    lines = [f"{key}={value}" if ln.startswith(f"{key}=") else ln for ln in text[start:end].split("\n")]
+    return text[:start] + "\n".join(lines) + text[end:]
+
+
+def test_an_eds_that_does_not_offer_what_the_profile_needs_is_refused_before_the_bus(tmp_path: Path) -> None:
+    ok = run_rows(S4, "pid", "cia402", "experiment.duration=0.05", "drive.eds=configs/tdc_hil_drive.eds")[0]
+    assert ok.fault is None and ok.ticks == 50                               # the shipped EDS passes
+    cases = {
+        "no_mode10.eds": (lambda t: _section(t, "6502", "DefaultValue", "0x1"),
+                          r"drive node 1: 0x6502:00 \(supported drive modes\): DefaultValue 0x00000001 has no cyclic "
+                          r"synchronous torque"),
+        "no_max_torque.eds": (lambda t: t.replace("[6072]", "[6F72]"),
+                              r"drive node 1: 0x6072:00 \(max torque\): not in the EDS"),
+        "read_only.eds": (lambda t: _section(t, "60C2sub1", "AccessType", "ro"),
+                          r"0x60C2:01 \(interpolation time period value\): access 'ro' in the EDS cannot be written"),
+        "not_mappable.eds": (lambda t: _section(t, "6064", "PDOMapping", "0"),
+                             r"0x6064:00 \(position actual value\): not PDO-mappable in the EDS"),
+    }
+    for name, (edit, message) in cases.items():
+        path = _eds(tmp_path, name, edit)
+        out = tmp_path / name.replace(".eds", "")
+        exp = load_experiment(str(S4), ["drive.profile=cia402", f"drive.eds={path}"], ("pid",))
+        logged = name == "no_mode10.eds"
+        with pytest.raises(DriveConfigError) as caught:
+            run_experiment(exp, ("pid",), EMBEDDED, "lockstep", out_dir=str(out), log=logged)
+        text = str(caught.value)
+        assert re.search(message, text) and text.startswith(f"{path}: ") and text.endswith("nothing was enabled"), text
+        if logged:
+            (log,) = out.glob("*.mcap")
+            assert not [f for f in read_log(str(log)).frames if f["direction"] == "tx"]   # not one frame sent
+    proc = cli("run", "-c", "pid", "--profile", "cia402", "--no-log", "--set", f"drive.eds={tmp_path / 'read_only.eds'}")
+    assert "0x60C2:01" in assert_one_line_error(proc)                               # one line, exit 2
 
 
 # --------------------------------------------------------------------------------- faults

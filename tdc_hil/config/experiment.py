@@ -267,6 +267,9 @@ class DriveConfig:
         default="auto", metadata=_m("the cia402 master's torque objects: auto (0x2000/0x2001, 1e-5 Nm, on a tdc-hil "
                                     "drive; CiA 402's 0x6071/0x6077, per mille of 0x6076, on any other) or standard "
                                     "(0x6071/0x6077 always)"))
+    eds: str | None = field(
+        default=None, metadata=_m("cia402: the drive axes' EDS file; checked against what the master needs before "
+                                  "the bus is touched (e.g. configs/tdc_hil_drive.eds)"))
     ft_sensor: FtSensorConfig = FtSensorConfig()
     faults: FaultInjectionConfig = FaultInjectionConfig()
 

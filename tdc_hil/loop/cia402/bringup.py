@@ -2,6 +2,7 @@
 
 Bring-up, in this order (the README's "Driving a real CiA 402 drive" is the same list):
 
+0. with ``drive.eds``, the EDS is checked against what the profile needs (:mod:`.datasheet`);
 1. find: every node (each axis, the F/T sensor) answers an SDO read of its device type 0x1000,
    retried until ``runtime.handshake_timeout`` (a drive that boots after the controller is found
    when it does); an axis must be a CiA 402 device (0x1000 bits 0-15 = 0x0192);
@@ -39,6 +40,7 @@ from typing import Protocol
 from tdc_hil.config.experiment import Experiment
 from tdc_hil.errors import BenchFault, BenchTimeout, CodecError, DriveConfigError, UserError
 from tdc_hil.loop.cia402 import objects as o
+from tdc_hil.loop.cia402.datasheet import check_eds
 from tdc_hil.loop.cia402.objects import Obj, PdoPlan, SyncSettings, TorqueObjects
 from tdc_hil.loop.cia402.replies import OPERATION_ENABLED, OPERATION_ENABLED_MASK, Cia402Tracker, Layout
 from tdc_hil.loop.cia402.sdo import SdoClient, SdoTimeout
@@ -361,6 +363,8 @@ def _left(state: State | None) -> Callable[[int], bool]:
 
 def bring_up(p: Master, stop_requested: Callable[[], bool]) -> None:
     """Steps 1-7 of the module; the first sample is in ``p.reply`` afterwards."""
+    if p.exp.drive.eds:
+        check_eds(p.exp.drive.eds, p.axes, p.exp.drive.cia402_torque == "standard")
     s = Session(p)
     s.find(p.exp.runtime.handshake_timeout, stop_requested)
     s.nmt(NmtCommand.ENTER_PRE_OPERATIONAL)

@@ -3,7 +3,9 @@
 Generated, never edited by hand: ``configs/tdc_hil_drive.eds`` and ``configs/tdc_hil_ft_sensor.eds``
 are :func:`write_eds` of :func:`~tdc_hil.wire.canopen.od.drive_dictionary` and
 :func:`~tdc_hil.wire.canopen.od.ft_sensor_dictionary` (``tdc-hil eds``; a test checks they are
-current). The function knows nothing of the bench but the dictionary model.
+current). The function knows nothing of the bench but the dictionary model. :func:`read_eds` reads
+an EDS back (any vendor's: a master checks a drive's EDS against what it needs before it touches
+the bus).
 
 Sections: [FileInfo], [DeviceInfo], [DummyUsage], [Comments] (the units and scalings, which CiA 306
 has no key for), [MandatoryObjects] (0x1000, 0x1001, 0x1018), [OptionalObjects] (the rest of
@@ -13,6 +15,10 @@ object and ``<index>sub<n>`` per entry of an ARRAY/RECORD. A node-relative defau
 """
 
 from __future__ import annotations
+
+from dataclasses import dataclass
+
+from tdc_hil.errors import CodecError
 
 from .datatypes import SIGNED, DataType
 from .od import Entry, Object, ObjectDictionary, ObjectType
@@ -111,6 +117,64 @@ def write_eds(od: ObjectDictionary, file_name: str, description: str, date: str 
             assert obj is not None
             lines += _object_lines(obj)
     return "\n".join(lines)
+
+
+@dataclass(frozen=True)
+class EdsEntry:
+    """One (index, sub-index) of an EDS as a master checks it."""
+
+    name: str
+    data_type: int
+    access: str
+    default: str
+    pdo_mapping: bool
+
+    def default_value(self, node: int) -> int | None:
+        """The default as an integer (``$NODEID`` resolved); None when it is not one."""
+        text = self.default.strip().upper().replace("$NODEID", str(node))
+        try:
+            return sum(int(part, 0) for part in text.split("+")) if text else None
+        except ValueError:
+            return None
+
+
+def read_eds(path: str) -> tuple[dict[str, str], dict[tuple[int, int], EdsEntry]]:
+    """The [DeviceInfo] keys and every entry of an EDS file (CiA 306: a VAR's section is ``IIII``, an
+    ARRAY/RECORD's entries ``IIIIsubS``); :class:`~tdc_hil.errors.CodecError` for a file that is not one."""
+    import configparser
+
+    parser = configparser.ConfigParser(interpolation=None, strict=False, comment_prefixes=(";",),
+                                       inline_comment_prefixes=None)
+    parser.optionxform = str  # type: ignore[assignment, method-assign]
+    try:
+        with open(path, encoding="utf-8", errors="replace") as f:
+            parser.read_file(f)
+    except configparser.Error as exc:
+        raise CodecError(f"{path}: not an EDS file: {str(exc).splitlines()[0]}") from exc
+    entries: dict[tuple[int, int], EdsEntry] = {}
+    for section in parser.sections():
+        name = section.upper()
+        index_text, _, sub_text = name.partition("SUB")
+        if len(index_text) != 4:
+            continue
+        try:
+            index, sub = int(index_text, 16), int(sub_text, 16) if sub_text else 0
+        except ValueError:
+            continue
+        values = parser[section]
+        if "DataType" not in values:          # an ARRAY/RECORD's own section
+            continue
+        try:
+            data_type = int(values["DataType"], 0)
+        except ValueError as exc:
+            raise CodecError(f"{path}: [{section}] DataType {values['DataType']!r} is not a number") from exc
+        entries[(index, sub)] = EdsEntry(values.get("ParameterName", ""), data_type,
+                                         values.get("AccessType", "").strip().lower(),
+                                         values.get("DefaultValue", ""), values.get("PDOMapping", "0").strip() == "1")
+    if not entries:
+        raise CodecError(f"{path}: not an EDS file (no object sections)")
+    info = dict(parser["DeviceInfo"]) if parser.has_section("DeviceInfo") else {}
+    return info, entries
 
 
 DRIVE_EDS = "tdc_hil_drive.eds"
