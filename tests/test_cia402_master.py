@@ -233,6 +233,19 @@ def test_standard_torque_objects_quantise_the_command_to_10_mNm(wire: Frames) ->
         assert abs(a - b) < 1e-4 * b                                            # but a rounding away
 
 
+def test_without_the_ft_sensor_node_the_motion_task_is_the_same(wire: Frames) -> None:
+    """drive.ft_sensor.enabled: false (a bus with no such sensor): its node is neither configured nor
+    awaited; the motion task does not use the force, so the run is the same, on fewer frames."""
+    ref, rows, fields = run_rows(S4, "tdcivf", "cia402", "experiment.duration=1")
+    wire.clear()
+    got, rows2, _ = run_rows(S4, "tdcivf", "cia402", "experiment.duration=1", "drive.ft_sensor.enabled=false")
+    assert got.fault is None and got.tracking == ref.tracking
+    theta = fields.index("theta")
+    assert np.array_equal(rows[:, theta], rows2[:, theta])
+    assert not [1 for fid, d, tx in wire if fid in (0x610, 0x590, 0x190, 0x290)]   # no SDO, no TPDOs of node 16
+    assert got.bus_load.measured_pct < ref.bus_load.measured_pct - 15
+
+
 # ----------------------------------------------------------------------------------- the bring-up
 def _sdo_downloads(frames: Frames, node: int = 1) -> list[tuple[int, int, bytes]]:
     """(index, sub-index, first data bytes) of every SDO download the controller started to ``node``."""

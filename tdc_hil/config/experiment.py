@@ -219,6 +219,10 @@ class FtSensorConfig:
     """Force/torque sensor at the tip (JR3/ATI style): seeded Gaussian noise, bias, quantisation."""
 
     node_id: int = field(default=0x10, metadata=_m("CAN node id of the sensor", ge=1, le=0x1F))
+    enabled: bool = field(
+        default=True, metadata=_m("false: the cia402 master does without the sensor (its node is neither configured "
+                                  "nor awaited; the force and tau_s read 0), for a bus without one; the tdc profile "
+                                  "always has it"))
     force_noise: float = field(default=0.05, metadata=_m("noise standard deviation", "N", ge=0))
     torque_noise: float = field(default=0.002, metadata=_m("noise standard deviation", "Nm", ge=0))
     force_bias: tuple[float, float, float] = (0.0, 0.0, 0.0)

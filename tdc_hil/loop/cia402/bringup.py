@@ -62,7 +62,8 @@ class Master(Protocol):
     link: Link
     mode: str
     axes: list[int]
-    sensor: int
+    sensor: int | None
+    nodes: list[int]
     tracker: Cia402Tracker
     notes: list[str]
     sync_overflow: int
@@ -110,7 +111,7 @@ class Session:
         self.p = p
         rt = p.exp.runtime
         timeout = max(0.5, rt.lockstep_timeout)
-        self.clients = {n: SdoClient(p.link, n, timeout, p.tracker.take) for n in (*p.axes, p.sensor)}
+        self.clients = {n: SdoClient(p.link, n, timeout, p.tracker.take) for n in p.nodes}
         self.info: dict[int, NodeInfo] = {}
 
     # -- reading ---------------------------------------------------------------------------------
@@ -141,7 +142,7 @@ class Session:
         p = self.p
         clock = p.link.clock
         deadline = clock.now() + timeout
-        pending = [*p.axes, p.sensor]
+        pending = list(p.nodes)
         while pending:
             for node in list(pending):
                 try:
@@ -161,7 +162,7 @@ class Session:
                                                f"{timeout:g} s on bus {p.link.port.spec}")
 
     def nmt(self, command: NmtCommand) -> None:
-        for node in (*self.p.axes, self.p.sensor):
+        for node in self.p.nodes:
             self.p.link.send(*nmt.encode_command(command, node))
 
     # -- 3. inspect --------------------------------------------------------------------------------
@@ -235,7 +236,7 @@ class Session:
     def plans(self) -> dict[int, list[o.Write]]:
         p = self.p
         exp, d = p.exp, p.exp.drive
-        counter = all(o.SYNC_COUNTER in self.info[n].has for n in (*p.axes, p.sensor))
+        counter = all(o.SYNC_COUNTER in self.info[n].has for n in p.nodes)
         sync = SyncSettings(int(round(exp.period * 1e6)), o.SYNC_OVERFLOW if counter else 0)
         p.sync_overflow = sync.overflow
         heartbeat_ms = int(round(d.heartbeat_interval * 1000))
@@ -254,13 +255,14 @@ class Session:
             out[node] = o.axis_plan(heartbeat_ms=heartbeat_ms, sync=sync, period=exp.period,
                                     max_torque_permille=permille, has=info.has, tdc_hil=info.tdc_hil,
                                     watchdog_us=int(round(d.watchdog_periods * exp.period * 1e6)), pdos=pdos)
-        sensor = self.info[p.sensor]
-        try:
-            spdos = o.sensor_pdos(p.sensor, sensor.pdos)
-        except ValueError as exc:
-            raise DriveConfigError(f"F/T sensor node {p.sensor}: no {exc}; {NOTHING_ENABLED}") from exc
-        out[p.sensor] = o.sensor_plan(heartbeat_ms=heartbeat_ms, sync=sync, has=sensor.has, pdos=spdos)
-        self._pdos[p.sensor] = spdos
+        if p.sensor is not None:
+            sensor = self.info[p.sensor]
+            try:
+                spdos = o.sensor_pdos(p.sensor, sensor.pdos)
+            except ValueError as exc:
+                raise DriveConfigError(f"F/T sensor node {p.sensor}: no {exc}; {NOTHING_ENABLED}") from exc
+            out[p.sensor] = o.sensor_plan(heartbeat_ms=heartbeat_ms, sync=sync, has=sensor.has, pdos=spdos)
+            self._pdos[p.sensor] = spdos
         return out
 
     def configure(self) -> None:
@@ -371,7 +373,8 @@ def bring_up(p: Master, stop_requested: Callable[[], bool]) -> None:
     standard = p.exp.drive.cia402_torque == "standard"
     for node in p.axes:
         s.info[node] = s.inspect_axis(node, standard)
-    s.info[p.sensor] = s.inspect_sensor(p.sensor)
+    if p.sensor is not None:
+        s.info[p.sensor] = s.inspect_sensor(p.sensor)
     s.check_clock()
     s.configure()
     p.use_torque(s.info[p.axes[0]].torque)
@@ -411,7 +414,7 @@ def disable(p: Master) -> None:
     except Exception as exc:  # noqa: BLE001 - the run is ending; say it and go on
         p.notes.append(f"disable command not confirmed: {exc}")
     try:
-        for node in (*p.axes, p.sensor):
+        for node in p.nodes:
             p.link.send(*nmt.encode_command(NmtCommand.ENTER_PRE_OPERATIONAL, node))
     except Exception as exc:  # noqa: BLE001 - as above
         p.notes.append(f"NMT enter pre-operational not sent: {exc}")

@@ -43,7 +43,8 @@ class Cia402Profile:
         self.link = link
         self.mode = mode
         self.axes = [d.node_id + i for i in range(exp.plant.joints)]
-        self.sensor = d.ft_sensor.node_id
+        self.sensor: int | None = d.ft_sensor.node_id if d.ft_sensor.enabled else None
+        self.nodes = [*self.axes, *([self.sensor] if self.sensor is not None else [])]
         rt = exp.runtime
         timeout = rt.heartbeat_timeout if rt.heartbeat_timeout is not None else 3.0 * d.heartbeat_interval
         self.tracker = Cia402Tracker(self.axes, self.sensor, link.clock, mode == "lockstep", exp.period, timeout,

@@ -113,11 +113,11 @@ class Layout:
 class Cia402Tracker:
     """The controller's view of its axes (``axes``, one node each) and the F/T sensor node."""
 
-    def __init__(self, axes: list[int], sensor: int, clock: Clock, lockstep: bool, period: float,
+    def __init__(self, axes: list[int], sensor: int | None, clock: Clock, lockstep: bool, period: float,
                  heartbeat_timeout: float, max_missed: int) -> None:
         self.axes = axes
         self.sensor = sensor
-        self.nodes = [*axes, sensor]
+        self.nodes = [*axes, *([sensor] if sensor is not None else [])]
         self.clock = clock
         self.lockstep = lockstep
         self.period = period
@@ -147,9 +147,10 @@ class Cia402Tracker:
             self._others[cob_id(Service.SDO_TX, node)] = self._sdo
             for number in (1, 2, 3, 4):
                 self._others[rpdo_id(number, node)] = self._foreign_command
-        self._others[cob_id(Service.EMCY, sensor)] = self._emcy
-        self._others[cob_id(Service.HEARTBEAT, sensor)] = self._heartbeat
-        self._others[cob_id(Service.SDO_TX, sensor)] = self._sdo
+        if sensor is not None:
+            self._others[cob_id(Service.EMCY, sensor)] = self._emcy
+            self._others[cob_id(Service.HEARTBEAT, sensor)] = self._heartbeat
+            self._others[cob_id(Service.SDO_TX, sensor)] = self._sdo
         self.layout: Layout | None = None
 
     # -- the TPDOs, once the drives are configured -----------------------------------------------
@@ -162,8 +163,9 @@ class Cia402Tracker:
         for i, node in enumerate(self.axes):
             applies[tpdo_id(1, node)] = self._status_position(i)
             applies[tpdo_id(2, node)] = self._velocity_torque(i)
-        applies[tpdo_id(1, self.sensor)] = self._forces
-        applies[tpdo_id(2, self.sensor)] = self._moments
+        if self.sensor is not None:
+            applies[tpdo_id(1, self.sensor)] = self._forces
+            applies[tpdo_id(2, self.sensor)] = self._moments
         for node in self.nodes:
             ids = (tpdo_id(1, node), tpdo_id(2, node))
             tpdos = NodeTpdos(node, ids, ("TPDO1", "TPDO2"), (1 << len(ids)) - 1)
