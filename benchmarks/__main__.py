@@ -114,8 +114,10 @@ def logging_ab(bus: str | None, pairs: int, seconds: float, out: str) -> dict[st
 def lockstep(bus: str | None, seconds: float, repeats: int = 3, profile: str = "tdc") -> dict[str, Any]:
     """Lockstep throughput: the median of ``repeats`` runs (a shared host's noise moves single 10 s
     runs by +-15 %: 17.0k-23.8k ticks/s in five runs in a row); every run is kept in ``runs``."""
+    # the trips widened as in the timing runs: a host stall of 0.7 s (seen here) would trip the lockstep
+    # watchdog (0.5 s) and end the run whose throughput is measured; nothing else changes in lockstep
     args = ["run", "-e", S4, "-c", "tdcivf", "--mode", "lockstep", "--no-log", "--set", f"experiment.duration={seconds}",
-            "--profile", profile]
+            "--profile", profile, *TIMING_RUN_LIMITS, "--set", "runtime.heartbeat_timeout=60"]
     if bus:
         args += ["--bus", bus]
     runs = []
