@@ -41,6 +41,10 @@ from tdc_hil.wire.canopen.sdo_client import ClientTransfer, SdoAborted
 from tdc_hil.wire.ports import parse_bus_spec
 
 EMBEDDED = parse_bus_spec(None)
+# The embedded drive's watchdog runs on the wall clock even in lockstep (at least 0.5 s); this shared
+# host has stalled a process for 0.7 s, which trips it. Runs through the CLI (on the real clock) widen
+# it to 5 s: nothing else of a lockstep run depends on it, and its trips have their own tests.
+PATIENT = ["--set", "drive.watchdog_periods=5000"]
 COOPERATION = EXPERIMENTS / "paper_fig10_cooperation.yaml"
 Frames = list[tuple[int, bytes, bool]]
 
@@ -192,7 +196,8 @@ def run_rows(path: Path, law: str, profile: str, *overrides: str) -> tuple[Any, 
 
 def test_section4_comparison_in_lockstep_equals_the_tdc_profile_to_the_bit() -> None:
     """The chapter's section 4 comparison, as `make run` runs it, in both profiles: the same errors."""
-    runs = {p: cli_json("run", "-c", "pid,afc,tdcivf", "--no-log", "--profile", p)["runs"] for p in ("tdc", "cia402")}
+    runs = {p: cli_json("run", "-c", "pid,afc,tdcivf", "--no-log", "--profile", p, *PATIENT)["runs"]
+            for p in ("tdc", "cia402")}
     want = {"pid": 0.032787, "afc": 0.018041, "tdcivf": 0.004193}          # README, `make run`
     for tdc, cia in zip(runs["tdc"], runs["cia402"]):
         for key in ("max_abs_error_rad", "mean_abs_error_rad", "rms_error_rad", "ticks"):
@@ -396,7 +401,7 @@ def test_faults_quick_stop_then_disable_voltage_one_line_log_finished(case: str,
     overrides, message = FAULTS[case]
     args = [a for o in overrides for a in ("--set", o)]
     proc = cli("run", "-c", "pid", "--profile", "cia402", "--out", str(tmp_path), "--set", "experiment.duration=1",
-               *args)
+               *args, *PATIENT)
     assert proc.returncode == 1, proc.stderr
     lines = [ln for ln in proc.stderr.splitlines() if ln.startswith("tdc-hil: fault")]
     assert len(lines) == 1 and re.search(message, lines[0]), proc.stderr

@@ -218,7 +218,7 @@ class PdoEngine:
         try:
             if len(data) != pdo.layout.length:
                 raise CodecError(f"PDO of {len(data)} bytes, mapping needs {pdo.layout.length}")
-            values: list[Value] = list(pdo.layout.struct.unpack(data))
+            values: list[Value] = list(pdo.layout.unpack_values(data))
         except CodecError:
             self.counters.bad_length += 1
             self.counters.rejected[pdo.number] = self.counters.rejected.get(pdo.number, 0) + 1
@@ -252,7 +252,7 @@ class PdoEngine:
     # -- TPDOs -----------------------------------------------------------------------------------
     def _data(self, pdo: Pdo) -> bytes:
         get = self.od.get
-        return pdo.layout.struct.pack(*[get(i, s) for i, s, _ in pdo.layout.entries])
+        return pdo.layout.pack_values(*[get(i, s) for i, s, _ in pdo.layout.entries])  # type: ignore[arg-type]
 
     def after_sync(self, counter: int | None, now: float) -> list[tuple[int, bytes]]:
         """The synchronous TPDOs due after this SYNC (the device has updated its values)."""

@@ -13,13 +13,13 @@ counter byte on the wire is ``(n - 1) % 240 + 1``.
 
 from __future__ import annotations
 
-import struct
 from collections.abc import Callable
 from typing import Any
 
 from tdc_hil.config.experiment import Experiment
 from tdc_hil.laws.base import as_list
 from tdc_hil.loop.cia402 import bringup
+from tdc_hil.loop.cia402.objects import CONTROLWORD as CONTROLWORD_OBJ
 from tdc_hil.loop.cia402.objects import HIGH_RESOLUTION, TorqueObjects
 from tdc_hil.loop.cia402.replies import Cia402Tracker
 from tdc_hil.loop.link import Link
@@ -27,7 +27,8 @@ from tdc_hil.loop.profile import Reply
 from tdc_hil.wire.canopen import sync as sync_frame
 from tdc_hil.wire.canopen.cia402 import CONTROLWORD, Command
 from tdc_hil.wire.canopen.cobid import rpdo_id
-from tdc_hil.wire.canopen.datatypes import struct_code, value_range
+from tdc_hil.wire.canopen.datatypes import value_range
+from tdc_hil.wire.canopen.pdo import PdoLayout
 
 ENABLE_OPERATION = CONTROLWORD[Command.ENABLE_OPERATION]
 
@@ -54,15 +55,13 @@ class Cia402Profile:
         self.syncs = 0
         self.sync_overflow = 0
         self._rpdo_ids = [rpdo_id(1, n) for n in self.axes]
-        self._rpdo = struct.Struct("<H" + struct_code(HIGH_RESOLUTION.target.data_type))
-        self._lsb = HIGH_RESOLUTION.lsb
-        self._raw_range = (-(1 << 31), (1 << 31) - 1)
+        self.use_torque(HIGH_RESOLUTION)
 
     def use_torque(self, torque: TorqueObjects) -> None:
-        """The torque objects the drives were configured with (bring-up)."""
-        self._rpdo = struct.Struct("<H" + struct_code(torque.target.data_type))
+        """The torque objects the drives were configured with (bring-up): RPDO1 is controlword + target."""
+        self._rpdo = PdoLayout([(o.index, o.subindex, o.data_type) for o in (CONTROLWORD_OBJ, torque.target)])
         self._lsb = torque.lsb
-        self._raw_range = value_range(torque.target.data_type) or self._raw_range
+        self._raw_range = value_range(torque.target.data_type) or (0, 0)
 
     @property
     def reply(self) -> Reply:
@@ -83,7 +82,7 @@ class Cia402Profile:
         while frame is not None:
             tracker.take(frame[0], frame[1])
             frame = port.recv(0.0)
-        pack, send, raw = self._rpdo.pack, self.link.send, self._raw
+        pack, send, raw = self._rpdo.pack_values, self.link.send, self._raw
         for can_id, tau in zip(self._rpdo_ids, torques):
             send(can_id, pack(controlword, raw(tau)))
         self.syncs += 1

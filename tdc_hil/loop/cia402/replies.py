@@ -34,7 +34,6 @@ hear its own), frames of other nodes and ids outside the connection set are coun
 
 from __future__ import annotations
 
-import struct
 from collections import Counter
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
@@ -46,10 +45,10 @@ from tdc_hil.loop.profile import Reply
 from tdc_hil.wire.canopen import emcy, nmt
 from tdc_hil.wire.canopen.cia402 import StatusBit, state_of
 from tdc_hil.wire.canopen.cobid import NMT_ID, SYNC_ID, Service, classify, cob_id, rpdo_id, tpdo_id
-from tdc_hil.wire.canopen.datatypes import struct_code
 from tdc_hil.wire.canopen.emcy import EmcyCode
 from tdc_hil.wire.canopen.nmt import NmtState
 from tdc_hil.wire.canopen.od import FORCE_LSB, MOMENT_LSB
+from tdc_hil.wire.canopen.pdo import PdoLayout
 from tdc_hil.wire.frames import FaultCode
 
 COUNTER_KEYS = ("replies", "late_replies", "duplicate_replies", "incomplete_replies", "saturated_replies", "tpdos",
@@ -139,7 +138,7 @@ class Cia402Tracker:
         self._positions_missing = len(axes)
         self._missing = 0
         self._sets: list[NodeTpdos] = []
-        self._routes: dict[int, tuple[NodeTpdos, int, struct.Struct, Apply]] = {}
+        self._routes: dict[int, tuple[NodeTpdos, int, PdoLayout, Apply]] = {}
         self._others: dict[int, Callable[[int, bytes], None]] = {}
         for node in axes:
             self._others[cob_id(Service.EMCY, node)] = self._emcy
@@ -172,8 +171,8 @@ class Cia402Tracker:
             self._sets.append(tpdos)
             for index, can_id in enumerate(ids):
                 mapped = layout.mapped[can_id]
-                fmt = struct.Struct("<" + "".join(struct_code(o.data_type) for o in mapped))
-                self._routes[can_id] = (tpdos, index, fmt, applies[can_id])
+                layout_ = PdoLayout([(o.index, o.subindex, o.data_type) for o in mapped])
+                self._routes[can_id] = (tpdos, index, layout_, applies[can_id])
                 self._others.pop(can_id, None)
 
     def _status_position(self, axis: int) -> Apply:
@@ -260,9 +259,9 @@ class Cia402Tracker:
             self.counters["foreign_frames"] += 1
         return False
 
-    def _tpdo(self, route: tuple[NodeTpdos, int, struct.Struct, Apply], data: bytes) -> bool:
-        tpdos, index, fmt, apply = route
-        if len(data) != fmt.size:
+    def _tpdo(self, route: tuple[NodeTpdos, int, PdoLayout, Apply], data: bytes) -> bool:
+        tpdos, index, pdo, apply = route
+        if len(data) != pdo.length:
             self.counters["bad_pdos"] += 1
             return False
         self.counters["tpdos"] += 1
@@ -283,7 +282,7 @@ class Cia402Tracker:
                 self.counters["late_replies"] += 1
             return False
         tpdos.got |= bit
-        apply(fmt.unpack(data))
+        apply(pdo.unpack_values(data))  # type: ignore[arg-type]
         self._missing -= 1
         if self._missing == 0:
             self.counters["replies"] += 1

@@ -69,6 +69,16 @@ class PdoLayout:
         self.struct = struct.Struct("<" + "".join(datatypes.struct_code(dt) for _, _, dt in self.entries))
         """The whole PDO as one precompiled struct (the 1 kHz path packs and unpacks with it in one call)."""
 
+    def pack_values(self, *values: int | float) -> bytes:
+        """The PDO of ``values`` in one call of the compiled struct (the 1 kHz path; ``struct.error`` for
+        a value outside its type, which the caller has clamped)."""
+        return self.struct.pack(*values)
+
+    def unpack_values(self, data: bytes) -> tuple[int | float, ...]:
+        """The mapped values of a PDO of exactly ``length`` bytes, in one call (the caller checks the
+        length first: a PDO of another length is not this mapping's)."""
+        return tuple(self.struct.unpack(data))
+
     def pack(self, values: list[Value]) -> bytes:
         return b"".join(datatypes.encode(dt, v) for (_, _, dt), v in zip(self.entries, values))
 
