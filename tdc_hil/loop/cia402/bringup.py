@@ -113,6 +113,7 @@ class Session:
         timeout = max(0.5, rt.lockstep_timeout)
         self.clients = {n: SdoClient(p.link, n, timeout, p.tracker.take) for n in p.nodes}
         self.info: dict[int, NodeInfo] = {}
+        self._pdos: dict[int, list[PdoPlan]] = {}
 
     # -- reading ---------------------------------------------------------------------------------
     def read(self, node: int, obj: Obj, optional: bool = False) -> int | None:
@@ -241,7 +242,6 @@ class Session:
         p.sync_overflow = sync.overflow
         heartbeat_ms = int(round(d.heartbeat_interval * 1000))
         out: dict[int, list[o.Write]] = {}
-        self._pdos: dict[int, list[PdoPlan]] = {}
         for node in p.axes:
             info = self.info[node]
             try:
@@ -305,9 +305,8 @@ class Session:
             else:
                 break
             word = self._poll(node, o.STATUSWORD, _left(state))
-        name = state_of(word).value if state_of(word) is not None else "no state"  # type: ignore[union-attr]
         raise BenchFault("enable_failed", f"drive node {node} did not reach OPERATION ENABLED (statusword "
-                                          f"0x{word:04X}: {name})")
+                                          f"0x{word:04X}: {state_name(word)})")
 
     def write_controlword(self, node: int, word: int) -> None:
         try:
@@ -353,9 +352,14 @@ class Session:
         for node, word in zip(p.axes, tracker.statuswords()):
             assert word is not None
             if word & OPERATION_ENABLED_MASK != OPERATION_ENABLED or not word & StatusBit.DRIVE_FOLLOWS_COMMAND:
-                state = state_of(word)
                 raise BenchFault("enable_failed", f"drive node {node} does not follow the torque after the first SYNC "
-                                                  f"(statusword 0x{word:04X}: {state.value if state else 'no state'})")
+                                                  f"(statusword 0x{word:04X}: {state_name(word)})")
+
+
+def state_name(word: int) -> str:
+    """The CiA 402 state a statusword shows, in the standard's words."""
+    state = state_of(word)
+    return state.value if state is not None else "no state"
 
 
 def _left(state: State | None) -> Callable[[int], bool]:
@@ -364,7 +368,7 @@ def _left(state: State | None) -> Callable[[int], bool]:
 
 
 def bring_up(p: Master, stop_requested: Callable[[], bool]) -> None:
-    """Steps 1-7 of the module; the first sample is in ``p.reply`` afterwards."""
+    """Steps 0-7 of the module; the first sample is in ``p.reply`` afterwards."""
     if p.exp.drive.eds:
         check_eds(p.exp.drive.eds, p.axes, p.exp.drive.cia402_torque == "standard")
     s = Session(p)
