@@ -111,26 +111,42 @@ def logging_ab(bus: str | None, pairs: int, seconds: float, out: str) -> dict[st
             "ratio_on_over_off": float(f"{med['on'] / med['off']:.4g}") if med["off"] else None}
 
 
-def lockstep(bus: str | None, seconds: float, repeats: int = 3, profile: str = "tdc") -> dict[str, Any]:
-    """Lockstep throughput: the median of ``repeats`` runs (a shared host's noise moves single 10 s
-    runs by +-15 %: 17.0k-23.8k ticks/s in five runs in a row); every run is kept in ``runs``."""
+def lockstep_run(bus: str | None, seconds: float, profile: str = "tdc") -> dict[str, Any]:
+    """One lockstep TDCIVF run: ticks per second, CPU per tick, rtt, load, its error."""
     # the trips widened as in the timing runs: a host stall of 0.7 s (seen here) would trip the lockstep
     # watchdog (0.5 s) and end the run whose throughput is measured; nothing else changes in lockstep
     args = ["run", "-e", S4, "-c", "tdcivf", "--mode", "lockstep", "--no-log", "--set", f"experiment.duration={seconds}",
             "--profile", profile, *TIMING_RUN_LIMITS, "--set", "runtime.heartbeat_timeout=60"]
     if bus:
         args += ["--bus", bus]
-    runs = []
-    for _ in range(repeats):
-        run = run_cli(args)
+    run = run_cli(args)
+    if "error" in run:
+        return run
+    t = run["timing"]
+    return {"ticks": run["ticks"], "ticks_per_s": t["rate_hz"], "realtime_factor": t["realtime_factor"],
+            "rtt_us": t["rtt_us"], "cpu_us_per_tick": t.get("cpu_us_per_tick"),
+            "bus_load_pct": run.get("bus_load_pct"), "max_abs_error_rad": run.get("max_abs_error_rad")}
+
+
+def median_of(runs: list[dict[str, Any]]) -> dict[str, Any]:
+    """The median run by ticks per second, with every run kept in ``runs`` (or the first error)."""
+    for run in runs:
         if "error" in run:
             return run
-        t = run["timing"]
-        runs.append({"ticks": run["ticks"], "ticks_per_s": t["rate_hz"], "realtime_factor": t["realtime_factor"],
-                     "rtt_us": t["rtt_us"], "cpu_us_per_tick": t.get("cpu_us_per_tick"),
-                     "bus_load_pct": run.get("bus_load_pct"), "max_abs_error_rad": run.get("max_abs_error_rad")})
     median = sorted(runs, key=lambda r: r["ticks_per_s"])[len(runs) // 2]
     return {**median, "of": f"median of {len(runs)} runs", "runs": runs}
+
+
+def lockstep(bus: str | None, seconds: float, repeats: int = 3, profile: str = "tdc") -> dict[str, Any]:
+    """Lockstep throughput: the median of ``repeats`` runs (a shared host's noise moves single 10 s
+    runs by +-15 %: 17.0k-23.8k ticks/s in five runs in a row); every run is kept in ``runs``."""
+    runs = []
+    for _ in range(repeats):
+        run = lockstep_run(bus, seconds, profile)
+        runs.append(run)
+        if "error" in run:
+            break
+    return median_of(runs)
 
 
 def transport(name: str, bus: str | None, iface: tuple[str, str], quick: bool, tmp: str) -> dict[str, Any]:
@@ -163,16 +179,24 @@ PROFILES = ("tdc", "cia402")
 
 
 def compare_profiles(name: str, bus: str | None, quick: bool, tmp: str) -> dict[str, Any]:
-    """The two drive profiles side by side on one transport, interleaved: a realtime TDCIVF run each
-    (logging off: rtt, lateness, CPU per tick, bus load) and lockstep throughput (median of three runs;
-    one in --quick). The lockstep errors must be equal (the cia402 profile loses no resolution)."""
+    """The two drive profiles side by side on one transport: a realtime TDCIVF run each (logging off:
+    rtt, lateness, CPU per tick, bus load) and lockstep throughput, the median of three runs (one in
+    --quick), the profiles' runs interleaved so that both stand under the same noise of a shared host.
+    The lockstep errors must be equal (the cia402 profile loses no resolution)."""
     seconds = 2.0 if quick else 10.0
     repeats = 1 if quick else 3
-    out: dict[str, Any] = {"seconds": seconds}
+    out: dict[str, Any] = {"seconds": seconds, "interleaved": True}
+    realtime = {}
     for profile in PROFILES:
-        log(f"{name}: profile {profile}: realtime {seconds:g} s, lockstep x{repeats}")
-        out[profile] = {"realtime": product(bus, "tdcivf", seconds, False, tmp, profile),
-                        "lockstep": lockstep(bus, seconds, repeats, profile)}
+        log(f"{name}: profile {profile}: realtime {seconds:g} s")
+        realtime[profile] = product(bus, "tdcivf", seconds, False, tmp, profile)
+    runs: dict[str, list[dict[str, Any]]] = {p: [] for p in PROFILES}
+    for i in range(repeats):
+        for profile in PROFILES:
+            log(f"{name}: profile {profile}: lockstep {seconds:g} s ({i + 1} of {repeats})")
+            runs[profile].append(lockstep_run(bus, seconds, profile))
+    for profile in PROFILES:
+        out[profile] = {"realtime": realtime[profile], "lockstep": median_of(runs[profile])}
     errors = [out[p]["lockstep"].get("max_abs_error_rad") for p in PROFILES]
     out["lockstep_errors_equal"] = None if None in errors else errors[0] == errors[1]
     return out
@@ -316,7 +340,8 @@ def _profiles_only(args: argparse.Namespace) -> int:
 def render_profiles(r: dict[str, Any]) -> list[str]:
     """The drive profiles' table: realtime timing and lockstep throughput of each, per transport."""
     lines = ["| transport | profile | realtime lateness p50 / p99 / max us | rtt p50 / p99 us | lost | CPU us/tick "
-             "ctl / drive | bus % | lockstep ticks/s (x real time) |", "|---|---|---|---|---|---|---|---|"]
+             "ctl / drive | bus % | lockstep ticks/s (x real time; each run) | lockstep CPU us/tick ctl / drive |",
+             "|---|---|---|---|---|---|---|---|---|"]
     for name, t in r["transports"].items():
         for profile in PROFILES:
             entry = t.get("profiles", {}).get(profile)
@@ -325,15 +350,17 @@ def render_profiles(r: dict[str, Any]) -> list[str]:
             rt_run, ls = entry["realtime"], entry["lockstep"]
             tm = rt_run.get("timing")
             if not tm:
-                lines.append(f"| {name} | {profile} | {rt_run.get('error')} | | | | | |")
+                lines.append(f"| {name} | {profile} | {rt_run.get('error')} | | | | | | |")
                 continue
             la, rtt = tm["lateness_us"], tm["rtt_us"]
             cpu = tm.get("cpu_us_per_tick") or {}
             each = ", ".join(_fmt(x.get("ticks_per_s")) for x in ls.get("runs", []))
+            lcpu = ls.get("cpu_us_per_tick") or {}
             lines.append(f"| {name} | {profile} | {_fmt(la['p50'])} / {_fmt(la['p99'])} / {_fmt(la['max'])} | "
                          f"{_fmt(rtt['p50'])} / {_fmt(rtt['p99'])} | {tm['lost_replies']} | "
                          f"{_fmt(cpu.get('controller'))} / {_fmt(cpu.get('drive'))} | {_fmt(rt_run.get('bus_load_pct'))} | "
-                         f"{_fmt(ls.get('ticks_per_s'))} ({_fmt(ls.get('realtime_factor'))}; {each}) |")
+                         f"{_fmt(ls.get('ticks_per_s'))} ({_fmt(ls.get('realtime_factor'))}; {each}) | "
+                         f"{_fmt(lcpu.get('controller'))} / {_fmt(lcpu.get('drive'))} |")
     return lines
 
 
