@@ -180,10 +180,10 @@ PROFILES = ("tdc", "cia402")
 
 def compare_profiles(name: str, bus: str | None, quick: bool, tmp: str) -> dict[str, Any]:
     """The two drive profiles side by side on one transport: a realtime TDCIVF run each (logging off:
-    rtt, lateness, CPU per tick, bus load) and lockstep throughput, the median of three runs (one in
-    --quick), the profiles' runs interleaved so that both stand under the same noise of a shared host.
+    rtt, lateness, CPU per tick, bus load) and lockstep throughput, the median of three runs (one of
+    1 s in --quick), the profiles' runs interleaved so that both stand under the same noise of a shared host.
     The lockstep errors must be equal (the cia402 profile loses no resolution)."""
-    seconds = 2.0 if quick else 10.0
+    seconds = 1.0 if quick else 10.0
     repeats = 1 if quick else 3
     out: dict[str, Any] = {"seconds": seconds, "interleaved": True}
     realtime = {}

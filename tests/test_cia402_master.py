@@ -195,21 +195,24 @@ def run_rows(path: Path, law: str, profile: str, *overrides: str) -> tuple[Any, 
 
 
 def test_section4_comparison_in_lockstep_equals_the_tdc_profile_to_the_bit() -> None:
-    """The chapter's section 4 comparison, as `make run` runs it, in both profiles: the same errors."""
-    runs = {p: cli_json("run", "-c", "pid,afc,tdcivf", "--no-log", "--profile", p, *PATIENT)["runs"]
-            for p in ("tdc", "cia402")}
+    """The chapter's section 4 comparison, as `make run` runs it but with --profile cia402, against the
+    tdc profile's runs of the same laws (in-process: the code below the command line): the same errors."""
+    runs = cli_json("run", "-c", "pid,afc,tdcivf", "--no-log", "--profile", "cia402", *PATIENT)["runs"]
     want = {"pid": 0.032787, "afc": 0.018041, "tdcivf": 0.004193}          # README, `make run`
-    for tdc, cia in zip(runs["tdc"], runs["cia402"]):
-        for key in ("max_abs_error_rad", "mean_abs_error_rad", "rms_error_rad", "ticks"):
-            assert cia[key] == tdc[key], (tdc["controller"], key)
-        assert round(tdc["max_abs_error_rad"], 6) == want[tdc["controller"]]
+    for cia in runs:
+        law = cia["controller"]
+        tdc = run_rows(S4, law, "tdc")[0]
+        assert cia["ticks"] == tdc.ticks == 6000, law
+        assert (cia["max_abs_error_rad"], cia["mean_abs_error_rad"], cia["rms_error_rad"]) == \
+            (tdc.tracking.max, tdc.tracking.mean, tdc.tracking.rms), law
+        assert round(tdc.tracking.max, 6) == want[law]
         assert "fault" not in cia and cia["timing"]["lost_replies"] == 0
         assert set(cia["frames"]) >= {"late_replies", "replies", "bad_pdos", "foreign_syncs"}
 
 
 def test_every_tick_equals_the_tdc_profiles_one_and_two_axes() -> None:
     """Positions (same encoder counts), interaction (same F/T readings), torques and the logged seq."""
-    for path, law, duration in ((S4, "tdcivf", 2.0), (COOPERATION, "cartesian_tdcivf", 6.0)):
+    for path, law, duration in ((S4, "tdcivf", 1.0), (COOPERATION, "cartesian_tdcivf", 5.5)):   # into the push
         ref, tdc, fields = run_rows(path, law, "tdc", f"experiment.duration={duration}")
         got, cia, _ = run_rows(path, law, "cia402", f"experiment.duration={duration}")
         assert ref.fault is None and got.fault is None and ref.ticks == got.ticks == int(duration * 1000)
