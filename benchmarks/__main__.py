@@ -116,7 +116,8 @@ def lockstep_run(bus: str | None, seconds: float, profile: str = "tdc") -> dict[
     # the trips widened as in the timing runs: a host stall of 0.7 s (seen here) would trip the lockstep
     # watchdog (0.5 s) and end the run whose throughput is measured; nothing else changes in lockstep
     args = ["run", "-e", S4, "-c", "tdcivf", "--mode", "lockstep", "--no-log", "--set", f"experiment.duration={seconds}",
-            "--profile", profile, *TIMING_RUN_LIMITS, "--set", "runtime.heartbeat_timeout=60"]
+            "--profile", profile, *TIMING_RUN_LIMITS, "--set", "runtime.heartbeat_timeout=60",
+            "--set", "runtime.lockstep_timeout=5"]     # and a stalled reply is late, not lost: the run is the same
     if bus:
         args += ["--bus", bus]
     run = run_cli(args)
