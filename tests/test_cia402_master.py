@@ -108,6 +108,44 @@ def test_sdo_client_aborts_the_servers_and_its_own() -> None:
         t.response(sdo.encode_response(sdo.UploadResponse(0x6064, 0, b"\0\0\0\0", 4)))
 
 
+def test_our_sdo_client_against_python_canopens_sdo_server() -> None:
+    """The master's SDO client (over a Link on python-can's virtual bus) against an implementation we
+    did not write: python canopen's LocalNode serving our EDS (with one long writable string added)."""
+    import canopen
+    from canopen.objectdictionary import ODVariable, datatypes
+
+    from tdc_hil.loop.cia402.sdo import SdoClient
+    from tdc_hil.loop.clock import PerfClock
+    from tdc_hil.loop.link import Link
+    from tdc_hil.wire.ports import open_bus
+
+    channel = f"cia402-sdo-client-{id(object())}"
+    od = canopen.import_od(str(EXPERIMENTS.parent / "tdc_hil_drive.eds"), 5)
+    text = ODVariable("A long writable string", 0x2FFF)
+    text.data_type, text.access_type, text.default = datatypes.VISIBLE_STRING, "rw", ""
+    od.add_object(text)
+    network = canopen.Network()
+    network.connect(interface="virtual", channel=channel)
+    local = canopen.LocalNode(5, od)
+    network.add_node(local)
+    port = open_bus(parse_bus_spec(f"virtual:{channel}"))
+    client = SdoClient(Link(port, PerfClock()), 5, 2.0, lambda fid, data: False)
+    try:
+        assert client.read(0x1000, 0, DataType.UNSIGNED32) == 0x00020192
+        assert client.read(0x6502, 0, DataType.UNSIGNED32) == 1 << 9
+        assert client.upload(0x1008, 0) == b"tdc-hil CiA 402 servo drive (simulated)"     # segmented upload
+        client.write(0x1017, 0, DataType.UNSIGNED16, 250)                                  # expedited download
+        assert local.sdo[0x1017].raw == 250
+        client.download(0x2FFF, 0, b"segmented, 32 bytes of it: done.")                   # segmented download
+        assert local.sdo[0x2FFF].raw == "segmented, 32 bytes of it: done."
+        with pytest.raises(SdoAborted) as caught:
+            client.read(0x1234, 0, DataType.UNSIGNED32)
+        assert caught.value.code == 0x06020000 and caught.value.frame is None
+    finally:
+        port.close()
+        network.disconnect()
+
+
 # ------------------------------------------------------------------------------- TPDO matching
 def _tracker() -> Cia402Tracker:
     t = Cia402Tracker([1], 16, FakeClock(), True, 0.001, 0.3, 10)
