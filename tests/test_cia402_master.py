@@ -146,6 +146,20 @@ def test_our_sdo_client_against_python_canopens_sdo_server() -> None:
         network.disconnect()
 
 
+def test_sync_frames_and_emcy_words() -> None:
+    from tdc_hil.errors import CodecError
+    from tdc_hil.wire.canopen import emcy, sync
+
+    assert [sync.counter(n, 240) for n in (1, 2, 240, 241, 482)] == [1, 2, 240, 1, 2]
+    assert sync.counter(7, 0) is None and sync.encode(None) == (0x080, b"") and sync.encode(5) == (0x080, b"\x05")
+    assert sync.decode(b"") is None and sync.decode(b"\xf0") == 240
+    for bad in (lambda: sync.counter(1, 1), lambda: sync.encode(0), lambda: sync.encode(241), lambda: sync.decode(b"ab")):
+        with pytest.raises(CodecError):
+            bad()
+    assert emcy.describe(0x8612) == "reference limit (software position limit)" and emcy.describe(0x2310) == "current"
+    assert emcy.describe(0xFF42) == "device specific" and emcy.describe(0x0000) == "error reset or no error"
+
+
 # ------------------------------------------------------------------------------- TPDO matching
 def _tracker() -> Cia402Tracker:
     t = Cia402Tracker([1], 16, FakeClock(), True, 0.001, 0.3, 10)

@@ -237,10 +237,6 @@ class Cia402Tracker:
             total += len(s.ids)
         self._missing = total
 
-    @property
-    def complete(self) -> bool:
-        return self._missing == 0 and not self.closed
-
     def take(self, fid: int, data: bytes) -> bool:
         """Sort one received frame; True once the SYNC in flight has every TPDO it awaits."""
         route = self._routes.get(fid)
