@@ -10,8 +10,8 @@ Every axis is read before anything is written (:data:`AXIS_REQUIRED`, and the op
    monitoring, where it has one;
 3. interpolation time period 0x60C2 = the period (what a lockstep drive advances per SYNC);
 4. max torque 0x6072 = ``drive.torque_limit`` in per mille of the rated torque 0x6076;
-5. abort connection option 0x6007 = 3: quick stop when the connection is lost (NMT leaves
-   OPERATIONAL; on a drive that monitors a heartbeat, a lost one);
+5. abort connection option 0x6007 = 3: quick stop when the connection is lost (NMT takes the drive
+   out of OPERATIONAL, or its own connection monitoring trips; the master's life sign is its SYNC);
 6. on a tdc-hil drive, its SYNC/RPDO watchdog 0x2003 = ``drive.watchdog_periods`` periods;
 7. modes of operation 0x6060 = 10 (cyclic synchronous torque), confirmed by 0x6061;
 8. the PDOs, each in the order python canopen's ``PdoMap.save()`` writes (COB-ID with bit 31 set,
