@@ -48,10 +48,16 @@ def test_lockstep_over_udp_multicast_equals_embedded_with_a_spawned_drive() -> N
     assert got["timing"]["lost_replies"] == 0 and got["frames"]["late_replies"] == 0
 
 
+# STALL_TOLERANT's 0.5 s is not enough for this host these days: other sessions' loads have stalled a
+# process for 0.5-0.7 s, and then either side trips (the drive's watchdog or the controller's count of
+# missing TPDOs, whichever comes first). This is a function test: widen both to 3 s.
+PATIENT_REALTIME = [*STALL_TOLERANT, "--set", "drive.watchdog_periods=3000", "--set", "runtime.max_missed_replies=3000",
+                    "--set", "runtime.heartbeat_timeout=5"]
+
+
 def test_realtime_over_udp_multicast_at_1khz(tmp_path: Path) -> None:
     out = cli_json("run", "-c", "tdcivf", *CIA, "--bus", UDP, "--mode", "realtime", "--set", "experiment.duration=1.5",
-                   *STALL_TOLERANT, "--set", "runtime.heartbeat_timeout=5", "--out", str(tmp_path),
-                   isolated=True)["runs"][0]
+                   *PATIENT_REALTIME, "--out", str(tmp_path), isolated=True)["runs"][0]
     t = out["timing"]
     assert out["ticks"] == 1500 and out["mode"] == "realtime" and "fault" not in out
     if not IN_VM:
