@@ -3,7 +3,8 @@
 On each transport available (embedded; udp_multicast in a private network namespace; SocketCAN
 where a vcan0 exists) it measures the floors (a bare 1 kHz deadline loop; a bare python-can echo
 with the bench's frame count), the product (1 kHz realtime runs of each law with logging on and
-off), lockstep throughput, CPU per tick of each process, and in-process costs (step() per law,
+off), lockstep throughput, CPU per tick of each process, the two drive profiles (tdc, cia402) side
+by side (realtime rtt and lateness, lockstep throughput), and in-process costs (step() per law,
 codec per frame, the logger's share of a tick, MCAP bytes per minute), the live view's lateness with a
 connected client against none (interleaved pairs over udp_multicast) and its share of a tick, then
 the ratios of product over floor and the issue's targets, met or not. Raw percentiles are all kept in the JSON so the next
@@ -71,9 +72,12 @@ TIMING_RUN_LIMITS = ["--set", "drive.watchdog_periods=1000", "--set", "runtime.m
                      "--set", "drive.velocity_limit=1000", "--set", "drive.position_limits=[-1000, 1000]"]
 
 
-def product(bus: str | None, law: str, seconds: float, logging: bool, out: str) -> dict[str, Any]:
+def product(bus: str | None, law: str, seconds: float, logging: bool, out: str,
+            profile: str = "tdc") -> dict[str, Any]:
     args = ["run", "-e", S4 if law != "ifbic" else S4.replace("paper_s4", "paper_s3"), "-c", law, "--mode", "realtime",
-            "--set", f"experiment.duration={seconds}", *TIMING_RUN_LIMITS, "--out", out]
+            "--set", f"experiment.duration={seconds}", *TIMING_RUN_LIMITS, "--out", out, "--profile", profile]
+    if profile == "cia402":
+        args += ["--set", "runtime.heartbeat_timeout=60"]   # a stall must not end a timing run (as the trips)
     if bus:
         args += ["--bus", bus]
     if not logging:
@@ -166,22 +170,43 @@ def live_ab(bus: str | None, pairs: int, seconds: float, out: str) -> dict[str, 
             "live_runs": accounts}
 
 
-def lockstep(bus: str | None, seconds: float, repeats: int = 3) -> dict[str, Any]:
-    """Lockstep throughput: the median of ``repeats`` runs (a shared host's noise moves single 10 s
-    runs by +-15 %: 17.0k-23.8k ticks/s in five runs in a row); every run is kept in ``runs``."""
-    args = ["run", "-e", S4, "-c", "tdcivf", "--mode", "lockstep", "--no-log", "--set", f"experiment.duration={seconds}"]
+def lockstep_run(bus: str | None, seconds: float, profile: str = "tdc") -> dict[str, Any]:
+    """One lockstep TDCIVF run: ticks per second, CPU per tick, rtt, load, its error."""
+    # the trips widened as in the timing runs: a host stall of 0.7 s (seen here) would trip the lockstep
+    # watchdog (0.5 s) and end the run whose throughput is measured; nothing else changes in lockstep
+    args = ["run", "-e", S4, "-c", "tdcivf", "--mode", "lockstep", "--no-log", "--set", f"experiment.duration={seconds}",
+            "--profile", profile, *TIMING_RUN_LIMITS, "--set", "runtime.heartbeat_timeout=60",
+            "--set", "runtime.lockstep_timeout=5"]     # and a stalled reply is late, not lost: the run is the same
     if bus:
         args += ["--bus", bus]
-    runs = []
-    for _ in range(repeats):
-        run = run_cli(args)
+    run = run_cli(args)
+    if "error" in run:
+        return run
+    t = run["timing"]
+    return {"ticks": run["ticks"], "ticks_per_s": t["rate_hz"], "realtime_factor": t["realtime_factor"],
+            "rtt_us": t["rtt_us"], "cpu_us_per_tick": t.get("cpu_us_per_tick"),
+            "bus_load_pct": run.get("bus_load_pct"), "max_abs_error_rad": run.get("max_abs_error_rad")}
+
+
+def median_of(runs: list[dict[str, Any]]) -> dict[str, Any]:
+    """The median run by ticks per second, with every run kept in ``runs`` (or the first error)."""
+    for run in runs:
         if "error" in run:
             return run
-        t = run["timing"]
-        runs.append({"ticks": run["ticks"], "ticks_per_s": t["rate_hz"], "realtime_factor": t["realtime_factor"],
-                     "rtt_us": t["rtt_us"], "cpu_us_per_tick": t.get("cpu_us_per_tick")})
     median = sorted(runs, key=lambda r: r["ticks_per_s"])[len(runs) // 2]
     return {**median, "of": f"median of {len(runs)} runs", "runs": runs}
+
+
+def lockstep(bus: str | None, seconds: float, repeats: int = 3, profile: str = "tdc") -> dict[str, Any]:
+    """Lockstep throughput: the median of ``repeats`` runs (a shared host's noise moves single 10 s
+    runs by +-15 %: 17.0k-23.8k ticks/s in five runs in a row); every run is kept in ``runs``."""
+    runs = []
+    for _ in range(repeats):
+        run = lockstep_run(bus, seconds, profile)
+        runs.append(run)
+        if "error" in run:
+            break
+    return median_of(runs)
 
 
 def transport(name: str, bus: str | None, iface: tuple[str, str], quick: bool, tmp: str) -> dict[str, Any]:
@@ -214,6 +239,33 @@ def transport(name: str, bus: str | None, iface: tuple[str, str], quick: bool, t
             out["live_ab"] = {"available": False, "reason": "foxglove-sdk is not installed (the live extra)"}
     log(f"{name}: lockstep throughput")
     out["lockstep"] = lockstep(bus, 2.0 if quick else 10.0)
+    return out
+
+
+PROFILES = ("tdc", "cia402")
+
+
+def compare_profiles(name: str, bus: str | None, quick: bool, tmp: str) -> dict[str, Any]:
+    """The two drive profiles side by side on one transport: a realtime TDCIVF run each (logging off:
+    rtt, lateness, CPU per tick, bus load) and lockstep throughput, the median of three runs (one of
+    1 s in --quick), the profiles' runs interleaved so that both stand under the same noise of a shared host.
+    The lockstep errors must be equal (the cia402 profile loses no resolution)."""
+    seconds = 1.0 if quick else 10.0
+    repeats = 1 if quick else 3
+    out: dict[str, Any] = {"seconds": seconds, "interleaved": True}
+    realtime = {}
+    for profile in PROFILES:
+        log(f"{name}: profile {profile}: realtime {seconds:g} s")
+        realtime[profile] = product(bus, "tdcivf", seconds, False, tmp, profile)
+    runs: dict[str, list[dict[str, Any]]] = {p: [] for p in PROFILES}
+    for i in range(repeats):
+        for profile in PROFILES:
+            log(f"{name}: profile {profile}: lockstep {seconds:g} s ({i + 1} of {repeats})")
+            runs[profile].append(lockstep_run(bus, seconds, profile))
+    for profile in PROFILES:
+        out[profile] = {"realtime": realtime[profile], "lockstep": median_of(runs[profile])}
+    errors = [out[p]["lockstep"].get("max_abs_error_rad") for p in PROFILES]
+    out["lockstep_errors_equal"] = None if None in errors else errors[0] == errors[1]
     return out
 
 
@@ -272,6 +324,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--quick", action="store_true", help="short runs (under a minute)")
     ap.add_argument("--json", help="write the full result here")
     ap.add_argument("--skip", action="append", default=[], choices=("embedded", "udp_multicast", "socketcan"))
+    ap.add_argument("--only", choices=("profiles",),
+                    help="profiles: only the two drive profiles side by side on each transport (4 min; --quick 1)")
     args = ap.parse_args(argv)
 
     from tdc_hil.host.netns import isolated_command, namespace_is_isolated
@@ -280,6 +334,9 @@ def main(argv: list[str] | None = None) -> int:
         # multicast never leaves a private namespace: re-run this very command inside one
         cmd = isolated_command([sys.executable, "-m", "benchmarks", *(argv if argv is not None else sys.argv[1:])])
         return subprocess.call(cmd, cwd=ROOT)
+
+    if args.only == "profiles":
+        return _profiles_only(args)
 
     from benchmarks import floors, micro
 
@@ -308,6 +365,7 @@ def main(argv: list[str] | None = None) -> int:
                 continue
             t = transport(name, bus, iface, args.quick, tmp)
             t["ratios"] = ratios(t, result["floor_deadline_loop"])
+            t["profiles"] = compare_profiles(name, bus, args.quick, tmp)
             result["transports"][name] = t
     result["targets"] = targets(result)
     result["elapsed_s"] = round(time.time() - started, 1)
@@ -317,6 +375,60 @@ def main(argv: list[str] | None = None) -> int:
         log(f"wrote {args.json}")
     print(render(result))
     return 0
+
+
+def _transports(skip: list[str]) -> list[tuple[str, str | None]]:
+    plan: list[tuple[str, str | None]] = [("embedded", None)]
+    if "udp_multicast" not in skip:
+        plan.append(("udp_multicast", UDP))
+    if _socketcan_available() is None and "socketcan" not in skip:
+        plan.append(("socketcan", "vcan0"))
+    return [(n, b) for n, b in plan if n not in skip]
+
+
+def _profiles_only(args: argparse.Namespace) -> int:
+    started = time.time()
+    result: dict[str, Any] = {"machine": machine(), "quick": args.quick, "only": "profiles", "transports": {}}
+    with tempfile.TemporaryDirectory(prefix="tdc-hil-bench-") as tmp:
+        for name, bus in _transports(args.skip):
+            result["transports"][name] = {"bus": bus or "embedded",
+                                          "profiles": compare_profiles(name, bus, args.quick, tmp)}
+    result["elapsed_s"] = round(time.time() - started, 1)
+    if args.json:
+        Path(args.json).write_text(json.dumps(result, indent=2) + "\n")
+        log(f"wrote {args.json}")
+    m = result["machine"]
+    print("\n".join([f"machine: {m['cpu'] or '?'}, {m['cores']} cores, Linux {m['kernel']}, Python {m['python']} "
+                     f"({'quick' if args.quick else 'full'} profiles run, {result['elapsed_s']} s)", "",
+                     *render_profiles(result)]))
+    return 0
+
+
+def render_profiles(r: dict[str, Any]) -> list[str]:
+    """The drive profiles' table: realtime timing and lockstep throughput of each, per transport."""
+    lines = ["| transport | profile | realtime lateness p50 / p99 / max us | rtt p50 / p99 us | lost | CPU us/tick "
+             "ctl / drive | bus % | lockstep ticks/s (x real time; each run) | lockstep CPU us/tick ctl / drive |",
+             "|---|---|---|---|---|---|---|---|---|"]
+    for name, t in r["transports"].items():
+        for profile in PROFILES:
+            entry = t.get("profiles", {}).get(profile)
+            if not entry:
+                continue
+            rt_run, ls = entry["realtime"], entry["lockstep"]
+            tm = rt_run.get("timing")
+            if not tm:
+                lines.append(f"| {name} | {profile} | {rt_run.get('error')} | | | | | | |")
+                continue
+            la, rtt = tm["lateness_us"], tm["rtt_us"]
+            cpu = tm.get("cpu_us_per_tick") or {}
+            each = ", ".join(_fmt(x.get("ticks_per_s")) for x in ls.get("runs", []))
+            lcpu = ls.get("cpu_us_per_tick") or {}
+            lines.append(f"| {name} | {profile} | {_fmt(la['p50'])} / {_fmt(la['p99'])} / {_fmt(la['max'])} | "
+                         f"{_fmt(rtt['p50'])} / {_fmt(rtt['p99'])} | {tm['lost_replies']} | "
+                         f"{_fmt(cpu.get('controller'))} / {_fmt(cpu.get('drive'))} | {_fmt(rt_run.get('bus_load_pct'))} | "
+                         f"{_fmt(ls.get('ticks_per_s'))} ({_fmt(ls.get('realtime_factor'))}; {each}) | "
+                         f"{_fmt(lcpu.get('controller'))} / {_fmt(lcpu.get('drive'))} |")
+    return lines
 
 
 def _socketcan_available() -> str | None:
@@ -387,6 +499,8 @@ def render(r: dict[str, Any]) -> str:
         lines.append(f"| {name} | {_fmt(ls.get('ticks_per_s'))} ({each}) | {_fmt(ls.get('realtime_factor'))} | "
                      f"{_fmt(ra.get('lateness_p99_over_echo_floor'))}, {_fmt(ra.get('rtt_p50_over_echo_floor'))}, "
                      f"{_fmt(ra.get('rtt_p99_over_echo_floor'))} |")
+    lines.append("")
+    lines += render_profiles(r)
     mi = r["micro"]
     lines.append("")
     lines.append("step() us (best of 5): " + ", ".join(f"{k} {_fmt(v['best'])}" for k, v in mi["step_us"].items())

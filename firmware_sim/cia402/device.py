@@ -9,7 +9,8 @@ selects it. The axes are nodes ``drive.node_id``, ``+1``, ...; the F/T sensor is
 The drive cycle is the SYNC (CiA 301 7.2.5; the SYNC plays the part the tdc drive's command does):
 
 1. every node checks the SYNC (length and counter, see :mod:`.slave`); the first axis's answer
-   decides whether the plant steps;
+   decides whether the plant steps, and only in OPERATIONAL (a SYNC in PRE-OPERATIONAL, before a
+   master has configured the SYNC counter, say, is consumed and changes nothing);
 2. each axis that accepted it applies the synchronous RPDOs received since the previous SYNC
    (controlword, target torque, mode);
 3. dt is the lockstep period (the first axis's 0x60C2) or, in realtime, the wall time since the
@@ -20,7 +21,10 @@ The drive cycle is the SYNC (CiA 301 7.2.5; the SYNC plays the part the tdc driv
 5. limits: an enabled axis outside ``drive.position_limits`` faults (EMCY 0x8612), faster than
    ``drive.velocity_limit`` faults (EMCY 0x8400);
 6. position (encoder counts), velocity (counts/s) and torque actual are updated, the F/T sensor read;
-7. each node sends its synchronous TPDOs.
+7. each node sends its synchronous TPDOs; in lockstep its heartbeat goes by SYNCs too (every
+   0x1017 ms of simulated time, as the tdc drive's goes by commands), so the frames of a lockstep
+   run, and its bus load, do not depend on how fast it ran; the wall-clock timer speaks only while
+   SYNCs stop.
 
 So in lockstep a master that sends its RPDO and then the SYNC gets, in the TPDOs of that SYNC, the
 position after its torque acted for one period: the tdc profile's command -> reply step.
@@ -65,6 +69,7 @@ class Cia402Counters:
     syncs: int = 0
     bad_syncs: int = 0
     ignored_syncs: int = 0      # no node consumes SYNC now (STOPPED or booting)
+    idle_syncs: int = 0         # consumed in PRE-OPERATIONAL: no drive cycle
     rpdos: int = 0
     bad_rpdos: int = 0
     sdo_requests: int = 0
@@ -73,17 +78,18 @@ class Cia402Counters:
     foreign_frames: int = 0
     unknown_frames: int = 0
     saturated: int = 0
+    muted: int = 0              # frames not sent (drive.faults.mute)
     faults: Counter[str] = field(default_factory=Counter)
 
 
-def drive_parameters(cfg: DrivePlantFile) -> DriveParameters:
-    """What the axes' dictionaries take from the drive configuration."""
+def drive_parameters(cfg: DrivePlantFile, lockstep: bool = False) -> DriveParameters:
+    """What the axes' dictionaries take from the drive configuration (and the clock, 0x2004)."""
     d = cfg.drive
     period = 1.0 / cfg.rate_hz
     return DriveParameters(counts_per_rev=d.encoder_counts_per_rev, torque_limit=d.torque_limit,
                            position_limits=d.position_limits, velocity_limit=d.velocity_limit,
                            heartbeat_ms=int(round(d.heartbeat_interval * 1000)), period=period,
-                           watchdog=d.watchdog_periods * period)
+                           watchdog=d.watchdog_periods * period, lockstep=lockstep)
 
 
 class Cia402Drive:
@@ -111,18 +117,44 @@ class Cia402Drive:
         self.watchdog = d.watchdog_periods * self.period
         if mode == "lockstep":
             self.watchdog = max(self.watchdog, LOCKSTEP_WATCHDOG)
-        params = drive_parameters(cfg)
+        params = drive_parameters(cfg, mode == "lockstep")
         self.codec = Codec(d.encoder_counts_per_rev)
         self.encoder = EncoderModel(self.codec)
         self.ft_model = FtSensorModel(d.ft_sensor, lever, cfg.seed)
-        self.axes = [AxisNode(self.node + i, params, send, clock, self.watchdog) for i in range(self.joints)]
-        self.ft = FtSensorNode(d.ft_sensor.node_id, send, clock, self.watchdog, params.heartbeat_ms, self.period)
+        floor = LOCKSTEP_WATCHDOG if mode == "lockstep" else 0.0
+        faults = d.faults
+        self._muted = self._muted_ids(faults.mute, d.ft_sensor.node_id)
+        node_send = self._send_unless_muted if self._muted else send
+        self.axes = [AxisNode(self.node + i, params, node_send, clock, floor) for i in range(self.joints)]
+        self.ft = FtSensorNode(d.ft_sensor.node_id, node_send, clock, self.watchdog, params.heartbeat_ms, self.period)
         self.nodes: list[SlaveNode] = [*self.axes, self.ft]
         self.by_id = {n.node_id: n for n in self.nodes}
         self.by_sdo = {n.sdo_id: n for n in self.nodes}
         self.counters = Cia402Counters()
         self.last_sync: float | None = None
         self.started = clock()
+
+    # -- fault injection (drive.faults: tests of the master's fault reactions) ---------------------
+    def _muted_ids(self, mute: tuple[str, ...], sensor: int) -> frozenset[int]:
+        axes = [self.node + i for i in range(self.joints)]
+        ids: dict[str, list[int]] = {
+            "heartbeat": [0x700 + n for n in (*axes, sensor)], "emcy": [0x080 + n for n in (*axes, sensor)],
+            "tpdo1": [0x180 + n for n in axes], "tpdo2": [0x280 + n for n in axes],
+            "ft_tpdo1": [0x180 + sensor], "ft_tpdo2": [0x280 + sensor]}
+        return frozenset(i for name in mute for i in ids[name])
+
+    def _send_unless_muted(self, can_id: int, data: bytes) -> object:
+        if can_id in self._muted and self.counters.syncs >= self.cfg.drive.faults.mute_after:
+            self.counters.muted += 1
+            return None
+        return self.send(can_id, data)
+
+    def _inject(self, syncs: int) -> None:
+        faults = self.cfg.drive.faults
+        if faults.emcy_at == syncs:
+            self.axes[0].emergency(int(EmcyCode.DRIVE_TEMPERATURE))
+        if faults.fault_at == syncs:
+            self._fault(self.axes[0], FaultCode.INTERNAL, int(EmcyCode.INTERNAL_SOFTWARE))
 
     def start(self) -> None:
         """Power on: every node sends its boot-up message and is PRE-OPERATIONAL."""
@@ -173,8 +205,11 @@ class Cia402Drive:
             self.counters.foreign_frames += 1
             return
         self.counters.nmt_commands += 1
+        was = self.axes[0].nmt_state
         for node in targets:
             node.handle_nmt(request.command)
+        if self.axes[0].nmt_state is nmt.NmtState.OPERATIONAL and was is not nmt.NmtState.OPERATIONAL:
+            self.last_sync = None    # a new master's first SYNC advances one period, not the pause before it
 
     # -- the drive cycle ------------------------------------------------------------------------
     def _sync(self, data: bytes) -> None:
@@ -187,22 +222,28 @@ class Cia402Drive:
             else:
                 c.ignored_syncs += 1
             return
-        c.syncs += 1
         if not accepted[0]:
             c.bad_syncs += 1
             return
+        if self.axes[0].nmt_state is not nmt.NmtState.OPERATIONAL:
+            c.idle_syncs += 1        # PRE-OPERATIONAL: no PDOs, so no drive cycle (and no plant step)
+            return
+        c.syncs += 1
         for axis, ok in zip(self.axes, accepted):
             if ok:
                 axis.pdo.apply_pending()
+        self._inject(c.syncs)
         if self.mode == "lockstep" or self.last_sync is None:
             dt = self._lockstep_period()
         else:
-            dt = min(max(now - self.last_sync, 0.0), self.watchdog)
+            dt = min(max(now - self.last_sync, 0.0), self.axes[0].watchdog)
         self.last_sync = now
         self._step(dt)
         for node, ok in zip(self.nodes, accepted):
             if ok:
                 node.send_sync_tpdos(now)
+                if self.mode == "lockstep":
+                    node.lockstep_heartbeat(now, dt)
 
     def _lockstep_period(self) -> float:
         od = self.axes[0].od
@@ -276,6 +317,7 @@ class Cia402Drive:
     def summary(self) -> str:
         c = self.counters
         return (f"{c.syncs} SYNCs, {c.rpdos} RPDOs ({c.bad_rpdos} refused), {c.bad_syncs} bad SYNCs, "
+                f"{c.idle_syncs} SYNCs in PRE-OPERATIONAL, "
                 f"{c.sdo_requests} SDO requests, {c.nmt_commands} NMT, {c.unknown_frames} unknown, "
                 f"{c.foreign_frames} foreign, faults {dict(c.faults) or 'none'}")
 

@@ -232,20 +232,35 @@ class FtSensorConfig:
     """Force/torque sensor at the tip (JR3/ATI style): seeded Gaussian noise, bias, quantisation."""
 
     node_id: int = field(default=0x10, metadata=_m("CAN node id of the sensor", ge=1, le=0x1F))
+    enabled: bool = field(
+        default=True, metadata=_m("false: the cia402 master does without the sensor (its node is neither configured "
+                                  "nor awaited; the force and tau_s read 0), for a bus without one; the tdc profile "
+                                  "always has it"))
     force_noise: float = field(default=0.05, metadata=_m("noise standard deviation", "N", ge=0))
     torque_noise: float = field(default=0.002, metadata=_m("noise standard deviation", "Nm", ge=0))
     force_bias: tuple[float, float, float] = (0.0, 0.0, 0.0)
     torque_bias: tuple[float, float, float] = (0.0, 0.0, 0.0)
 
 
+MutedFrame = Literal["heartbeat", "emcy", "tpdo1", "tpdo2", "ft_tpdo1", "ft_tpdo2"]
+
+
 @dataclass(frozen=True)
 class FaultInjectionConfig:
-    """Drive-side fault injection for tests: drop or delay replies (seeded)."""
+    """Drive-side fault injection for tests: drop or delay replies (seeded; the tdc drive). The cia402
+    drive can instead stop sending some of its frames, send an EMCY, or fault, at a given SYNC."""
 
     drop_pct: float = field(default=0.0, metadata=_m("replies dropped", "%", ge=0, le=100))
     delay_pct: float = field(default=0.0, metadata=_m("replies delayed", "%", ge=0, le=100))
     delay: float = field(default=0.002, metadata=_m("delay of a delayed reply", "s", ge=0))
     seed: int = 12345
+    mute: tuple[MutedFrame, ...] = ()
+    mute_after: int = field(default=0, metadata=_m("cia402: the frames in mute stop after this many SYNCs", ge=0))
+    emcy_at: int | None = field(
+        default=None, metadata=_m("cia402: the first axis sends EMCY 0x4310 (drive temperature) at this SYNC and "
+                                  "otherwise runs on", ge=1))
+    fault_at: int | None = field(
+        default=None, metadata=_m("cia402: the first axis faults (EMCY 0x6100, internal software) at this SYNC", ge=1))
 
 
 @dataclass(frozen=True)
@@ -265,6 +280,13 @@ class DriveConfig:
     encoder_counts_per_rev: int = field(default=1 << 20, metadata=_m("", "counts/rev", ge=16, le=1 << 24))
     brake_when_disabled: bool = True
     heartbeat_interval: float = field(default=0.1, metadata=_m("", "s", gt=0))
+    cia402_torque: Literal["auto", "standard"] = field(
+        default="auto", metadata=_m("the cia402 master's torque objects: auto (0x2000/0x2001, 1e-5 Nm, on a tdc-hil "
+                                    "drive; CiA 402's 0x6071/0x6077, per mille of 0x6076, on any other) or standard "
+                                    "(0x6071/0x6077 always)"))
+    eds: str | None = field(
+        default=None, metadata=_m("cia402: the drive axes' EDS file; checked against what the master needs before "
+                                  "the bus is touched (e.g. configs/tdc_hil_drive.eds)"))
     ft_sensor: FtSensorConfig = FtSensorConfig()
     faults: FaultInjectionConfig = FaultInjectionConfig()
 
@@ -508,6 +530,9 @@ class RuntimeConfig:
         default=None, metadata=_m("consecutive missed replies before abort (null: 10 ms worth)", ge=1)
     )
     handshake_timeout: float = field(default=10.0, metadata=_m("wait for the drive's heartbeat", "s", gt=0))
+    heartbeat_timeout: float | None = field(
+        default=None, metadata=_m("cia402: a drive node whose heartbeat is not heard for this long is lost (null: 3 "
+                                  "drive.heartbeat_interval; simulated time in lockstep)", "s", gt=0))
     drive_start_timeout: float = field(
         default=120.0, metadata=_m("a spawned drive: wait this long for its process to open the bus (then the "
                                    "handshake timeout runs)", "s", gt=0))
