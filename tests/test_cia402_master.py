@@ -263,15 +263,18 @@ def test_section4_comparison_in_lockstep_equals_the_tdc_profile_to_the_bit() -> 
 
 
 def test_every_tick_equals_the_tdc_profiles_one_and_two_axes() -> None:
-    """Positions (same encoder counts), interaction (same F/T readings), torques and the logged seq."""
+    """Positions (same encoder counts), interaction (same F/T readings), torques; the logged seq one apart."""
     for path, law, duration in ((S4, "tdcivf", 1.0), (COOPERATION, "cartesian_tdcivf", 5.5)):   # into the push
         ref, tdc, fields = run_rows(path, law, "tdc", f"experiment.duration={duration}")
         got, cia, _ = run_rows(path, law, "cia402", f"experiment.duration={duration}")
         assert ref.fault is None and got.fault is None and ref.ticks == got.ticks == int(duration * 1000)
-        skip = {fields.index("rtt"), fields.index("lateness")}
+        seq = fields.index("seq")
+        skip = {fields.index("rtt"), fields.index("lateness"), seq}
         same = [i for i in range(len(fields)) if i not in skip]
         assert np.array_equal(tdc[:, same], cia[:, same]), law      # every logged value, bit for bit
-        assert cia[0, fields.index("seq")] == 2.0                   # SYNC 1 was the bring-up's
+        assert cia[0, seq] == 2.0                                   # SYNC 1 was the bring-up's
+        # the tdc master introduces itself with one command before enabling (protocol v3): one on
+        assert np.array_equal(tdc[:, seq], cia[:, seq] + 1.0), law
 
 
 def test_standard_torque_objects_quantise_the_command_to_10_mNm(wire: Frames) -> None:
