@@ -56,7 +56,7 @@ def _names(controllers: str | Sequence[str] | None) -> tuple[str, ...]:
                                               else controllers) if n.strip())
     for n in names:
         if n not in CONTROLLER_NAMES:
-            raise UserError(f"controller {n!r} is unknown (known: {', '.join(CONTROLLER_NAMES)})")
+            raise UserError(f"--controller: unknown controller {n!r} (known: {', '.join(CONTROLLER_NAMES)})")
     return names
 
 
@@ -121,14 +121,17 @@ def run(experiment: Experiment | str | Path | None = None, controllers: str | Se
 def sweep(path: str | Path, overrides: Sequence[str] = (), *, out: str | Path | None = None, jobs: int = 1,
           mode: Literal["lockstep", "realtime"] = "lockstep", bus: str | None = None, executor: str = "local",
           scheduler: str | None = None, force: bool = False, report: bool = True,
-          stop_requested: Callable[[], bool] = lambda: False) -> dict[str, Any]:
+          stop_requested: Callable[[], bool] = lambda: False, progress: bool = False) -> dict[str, Any]:
     """Every case of an experiment's ``sweep:`` section, one full run and one MCAP each, resumed where
     a case's log is up to date; the report (``report.md``, figures) unless ``report`` is false.
     Returns what ``tdc-hil sweep --json`` prints: ``cases`` (one entry per case with its figures),
-    ``report``, ``failed``, ``notes``, ``elapsed_s``..."""
+    ``report``, ``failed``, ``notes``, ``elapsed_s``... ``progress``: a bar of cases on stderr."""
+    from tdc_hil.logs.progress import CaseProgress
+
     plan = plan_sweep(str(path), list(overrides), str(out) if out is not None else None, mode, bus)
+    bar = CaseProgress(len(plan.cases), plan.experiment, enabled=progress)
     return run_sweep(plan, jobs=jobs, executor=executor, scheduler=scheduler, force=force,
-                     stop_requested=stop_requested, report=report)
+                     stop_requested=stop_requested, report=report, progress=bar)
 
 
 FRAME_DTYPE = np.dtype([("ts_ns", "<i8"), ("id", "<u4"), ("dlc", "u1"), ("data", "u1", (8,)), ("is_tx", "?"),

@@ -12,14 +12,11 @@ import json
 import signal
 import sys
 from collections.abc import Callable, Sequence
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 from tdc_hil.config.experiment import CONTROLLER_NAMES
 from tdc_hil.errors import BenchFault, Interrupted, TdcHilError, UserError
 from tdc_hil.version import __version__
-
-if TYPE_CHECKING:
-    from tdc_hil.loop.controller import Mode
 
 EXIT_FAULT = 1
 EXIT_USAGE = 2
@@ -53,78 +50,52 @@ class StopFlag:
             signal.signal(s, h)
 
 
-def _controllers(text: str | None) -> tuple[str, ...]:
-    if not text:
-        return ()
-    names = tuple(n.strip().lower() for n in text.split(",") if n.strip())
-    for n in names:
-        if n not in CONTROLLER_NAMES:
-            raise UserError(f"--controller: unknown controller {n!r} (known: {', '.join(CONTROLLER_NAMES)})")
-    return names
-
-
 def cmd_run(args: argparse.Namespace) -> int:
-    from tdc_hil.config.files import load_experiment
-    from tdc_hil.loop.session import run_experiment
-    from tdc_hil.wire.ports import parse_bus_spec
-
-    selected = _controllers(args.controller)
-    path = args.experiment
-    if path is None:
-        from tdc_hil.loop.bench import default_experiment
-
-        path = str(default_experiment())
-    overrides = list(args.set or [])
-    if args.profile:
-        overrides.append(f"drive.profile={args.profile}")
-    exp = load_experiment(path, overrides, selected)
-    names = selected or exp.experiment.controllers or tuple(
-        n for n in CONTROLLER_NAMES if getattr(exp.controllers, n) is not None)
-    for n in names:
-        exp.controller(n)  # every selected law must have settings
-    spec = parse_bus_spec(args.bus)
-    mode: Mode = args.mode or ("lockstep" if spec.embedded else "realtime")
+    from tdc_hil import api
     from tdc_hil.logs.live.feed import start_live
     from tdc_hil.logs.progress import wanted
 
+    overrides = list(args.set or [])
+    if args.profile:
+        overrides.append(f"drive.profile={args.profile}")
+    if args.live is not None:  # a bad file is one line before the server starts (and waits for a client)
+        api.load_experiment(args.experiment, overrides, args.controller or ())
     live = start_live(args.live, args.live_wait)  # before any run: a bad address is one line, exit 2
     live_report = None
     try:
         with StopFlag() as stop:
-            results, notes, fault = run_experiment(
-                exp, names, spec, mode, args.drive, out_dir=args.out, log=not args.no_log,
-                stop_requested=stop, experiment_path=str(path), overrides=overrides, live=live,
-                progress=wanted(args.json, args.progress))
+            runs = api.run(args.experiment, args.controller or (), bus=args.bus, mode=args.mode, drive=args.drive,
+                           log=not args.no_log, out=args.out, overrides=overrides, stop_requested=stop, live=live,
+                           progress=wanted(args.json, args.progress))
     finally:
         if live is not None:
             live_report = live.close()
-    for note in dict.fromkeys(notes):
+    for note in runs.notes:
         print(f"tdc-hil: note: {note}", file=sys.stderr)
     if live_report is not None:
         from tdc_hil.logs.live.feed import describe
 
         print(f"tdc-hil: {describe(live_report)}", file=sys.stderr)
     if args.json:
-        doc: dict[str, Any] = {"runs": [r.as_json() for r in results]}
+        doc = runs.as_json()
         if live_report is not None:
             doc["live"] = live_report
         print(json.dumps(doc, indent=2))
     else:
         from tdc_hil.study.tables import run_table
 
-        print(run_table(results))
+        print(run_table(runs.results))
     if stop.signame is not None:
         raise Interrupted(stop.signame)
-    if fault is not None:
-        raise BenchFault(fault[0], fault[1])
+    runs.raise_for_fault()
     return 0
 
 
 def cmd_info(args: argparse.Namespace) -> int:
-    from tdc_hil.logs.info import log_info
+    from tdc_hil import api
     from tdc_hil.study.tables import render_info
 
-    info = log_info(args.log)
+    info = api.info(args.log)
     print(json.dumps(info, indent=2) if args.json else render_info(info))
     return 0
 
@@ -184,11 +155,11 @@ def cmd_replay(args: argparse.Namespace) -> int:
 
 
 def cmd_compare(args: argparse.Namespace) -> int:
-    from tdc_hil.logs.compare import compare_runs
+    from tdc_hil import api
     from tdc_hil.study.figures import plot_compare
     from tdc_hil.study.tables import render_compare
 
-    result = compare_runs(args.logs)
+    result: dict[str, Any] = {"runs": api.compare(args.logs)}
     if args.plot:
         plot_compare(args.logs, args.plot)
         result["plot"] = args.plot
@@ -237,15 +208,14 @@ def cmd_netns(args: argparse.Namespace) -> int:
 
 
 def cmd_sweep(args: argparse.Namespace) -> int:
-    from tdc_hil.logs.progress import CaseProgress, wanted
-    from tdc_hil.study.sweep import plan_sweep, run_sweep
+    from tdc_hil import api
+    from tdc_hil.logs.progress import wanted
     from tdc_hil.study.tables import render_sweep
 
-    plan = plan_sweep(args.experiment, args.set, args.out, args.mode, args.bus)
-    bar = CaseProgress(len(plan.cases), plan.experiment, enabled=wanted(args.json))
     with StopFlag() as stop:
-        doc = run_sweep(plan, jobs=args.jobs, executor=args.executor, scheduler=args.scheduler, force=args.force,
-                        stop_requested=stop, progress=bar)
+        doc = api.sweep(args.experiment, args.set or (), out=args.out, jobs=args.jobs, mode=args.mode, bus=args.bus,
+                        executor=args.executor, scheduler=args.scheduler, force=args.force, stop_requested=stop,
+                        progress=wanted(args.json))
     for note in doc["notes"]:
         print(f"tdc-hil: note: {note}", file=sys.stderr)
     print(json.dumps(doc, indent=2) if args.json else render_sweep(doc))
