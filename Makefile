@@ -37,7 +37,7 @@ bench: $(STAMP)
 	$(VENV)/bin/tdc-hil netns -- $(PY) -m benchmarks
 
 lint: $(STAMP)
-	$(VENV)/bin/ruff check tdc_hil firmware_sim tests benchmarks scripts
+	$(VENV)/bin/ruff check tdc_hil firmware_sim tests benchmarks scripts examples
 	$(VENV)/bin/mypy
 
 dbc: $(STAMP)

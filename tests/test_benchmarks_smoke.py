@@ -33,7 +33,11 @@ def test_quick_benchmark_runs_and_has_the_keys(tmp_path: Path) -> None:
         assert len(t["lockstep"]["runs"]) == 3                          # the median of three, each kept
         for profile in ("tdc", "cia402"):                             # the two drive profiles side by side
             entry = t["profiles"][profile]
-            assert entry["realtime"]["ticks"] > 0 and entry["realtime"]["timing"]["rtt_us"]["p50"] > 0
+            timing = entry["realtime"]["timing"]
+            assert entry["realtime"]["ticks"] > 0
+            # an rtt is measured from the replies in time; on this shared host, loaded, a 1 s run once had
+            # none (lateness p50 90 ms): then they were counted late or lost
+            assert (timing["rtt_us"]["p50"] or 0) > 0 or timing["late_replies"] + timing["lost_replies"] > 0, timing
             assert entry["lockstep"]["ticks_per_s"] > 0
         assert t["profiles"]["lockstep_errors_equal"] is True
         assert set(t["ratios"]) == {"lateness_p99_over_loop_floor", "lateness_p99_over_echo_floor",

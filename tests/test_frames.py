@@ -162,7 +162,8 @@ def test_only_frames_packs_bytes() -> None:
             text = path.read_text()
             rel = path.relative_to(ROOT).as_posix()
             if "import can\n" in text or "from can " in text or "from can." in text:
-                if rel not in ("tdc_hil/wire/ports.py", "tdc_hil/logs/canfile.py"):
+                if rel not in ("tdc_hil/wire/ports.py", "tdc_hil/logs/canfile.py",
+                               "tdc_hil/api.py"):  # api: for its type hints only (Log.messages)
                     offenders.append(f"{rel} imports can")
             if "struct.Struct(" in text or "struct.pack(" in text:
                 if rel not in ("tdc_hil/wire/frames.py", "tdc_hil/logs/writer.py", "tdc_hil/logs/reader.py") \

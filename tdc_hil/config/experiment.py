@@ -572,20 +572,24 @@ class Experiment:
 
     @property
     def ticks(self) -> int:
+        """Ticks of one run: duration x rate."""
         return int(round(self.experiment.duration * self.experiment.rate_hz))
 
     @property
     def max_missed_replies(self) -> int:
+        """Consecutive ticks without a reply before the run faults (default: 10 ms worth)."""
         n = self.runtime.max_missed_replies
         return n if n is not None else max(1, int(round(0.010 * self.experiment.rate_hz)))
 
     def controller(self, name: str) -> Any:
+        """One law's settings (``controllers.NAME``); a ConfigError if the experiment has none."""
         cfg = getattr(self.controllers, name, None)
         if cfg is None:
             raise ConfigError(f"controller {name!r} has no settings in this experiment (controllers.{name})")
         return cfg
 
     def to_dict(self) -> dict[str, Any]:
+        """The experiment as plain mappings, the shape of its YAML file (what a log's config holds)."""
         return to_plain(self)  # type: ignore[no-any-return]
 
 

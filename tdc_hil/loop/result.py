@@ -88,6 +88,7 @@ class RunResult:
     extra: dict[str, Any] = field(default_factory=dict)
 
     def as_json(self) -> dict[str, Any]:
+        """The run as ``tdc-hil run --json`` prints it (and a log's summary record holds)."""
         out: dict[str, Any] = {"controller": self.controller, "experiment": self.experiment,
                                **self.tracking.as_json(), "ticks": self.ticks, "mode": self.mode, "bus": self.bus,
                                "timing": self.timing.as_json(), "bus_load_pct": self.bus_load.measured_pct,
