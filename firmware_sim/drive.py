@@ -30,7 +30,7 @@ import heapq
 import math
 import random
 from collections import Counter
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any, Literal
 
@@ -92,6 +92,24 @@ class DriveCounters:
     faults: Counter[str] = field(default_factory=Counter)
 
 
+class _Cycle:
+    """Where :meth:`DriveNode.cycle` is in its period: the plant has run ``done`` seconds of it; the
+    frame being handled arrived ``offset`` seconds into it; ``seq`` is the newest command taken."""
+
+    __slots__ = ("done", "offset", "seq")
+
+    def __init__(self) -> None:
+        self.done = 0.0
+        self.offset = 0.0
+        self.seq: int | None = None
+
+    def catch_up(self, node: DriveNode) -> None:
+        """Run the held torque up to the frame's arrival."""
+        if self.offset > self.done:
+            node._run_plant(self.offset - self.done)
+            self.done = self.offset
+
+
 class DriveNode:
     """The drive's protocol and safety logic; the bus and the clock are passed in."""
 
@@ -140,6 +158,9 @@ class DriveNode:
         self._pending: list[tuple[float, int, int, bytes]] = []  # (send_at, order, id, data)
         self._poll_at = self.started
         self._order = 0
+        self.periods = 0               # lockstep: simulated periods run (the lockstep clock)
+        self._cycle: _Cycle | None = None
+        self._silent_periods = 0
 
     # -- state machine -----------------------------------------------------------------------
     def _fire(self, event: Event) -> bool:
@@ -223,6 +244,9 @@ class DriveNode:
         if not self._seq_is_new(cmd.seq):
             self.counters.stale_commands += 1
             return
+        cycle = self._cycle
+        if cycle is not None:  # a lockstep period with the link impaired: the held torque acts until now
+            cycle.catch_up(self)
         self.counters.commands += 1
         # 1. how long the previous torque was applied (the only place the clocks differ)
         if self.mode == "lockstep" or self.last_command_time is None:
@@ -259,40 +283,83 @@ class DriveNode:
                     self.flags |= SATURATED
                     self.counters.saturated += 1
             torques.append(torque)
-        brake = not enabled and self.cfg.drive.brake_when_disabled
+        self.applied_torque = torques[0] if self.axes == 1 else torques
+        if cycle is not None:  # the rest of the period is cycle()'s
+            cycle.seq = cmd.seq
+            return
         # 4. physics
-        if self.axes == 1:
-            self.applied_torque = torques[0]
-            self.plant.advance(torques[0], dt, brake=brake)
-            positions: Any = (self.plant.position,)
-        else:
-            self.applied_torque = torques
-            self.plant.advance(np.asarray(torques), dt, brake=brake)
-            positions = self.plant.position.tolist()
-        # 5. limits: position, then speed (a drive trips on overspeed long before a runaway arm
-        #    reaches its position limits: the trip that matters after a controller stall)
-        lo, hi = self.cfg.drive.position_limits
+        positions = self._run_plant(dt)
+        # 5. limits; 6. reply
         if enabled:
-            for pos in positions:
-                if not lo <= pos <= hi:
-                    self.fault(FaultCode.POSITION_LIMIT, int(round(pos * 1000)))
-                    break
-            else:
-                vmax = self.cfg.drive.velocity_limit
-                velocities = (self.plant.velocity,) if self.axes == 1 else self.plant.velocity.tolist()
-                for vel in velocities:
-                    if not -vmax <= vel <= vmax:
-                        self.fault(FaultCode.OVERSPEED, int(round(vel * 100)))
-                        break
-        # 6. reply
+            self._check_limits(positions)
         self._reply(cmd.seq, now, positions)
         # 7. lockstep: heartbeats on the simulated clock (every heartbeat_interval of simulated time)
         #    while commands come, so the frames of a lockstep run do not depend on how fast it ran
         #    (its bus load is exact and repeatable); the wall-clock timer only speaks while idle
         if self.mode == "lockstep":
-            if self.counters.commands % self.commands_per_heartbeat == 0:
-                self.heartbeat()
-            self.next_heartbeat = now + self.cfg.drive.heartbeat_interval
+            self._lockstep_period(now)
+
+    def _run_plant(self, dt: float) -> Any:
+        """The applied torque for ``dt`` (the holding brake on unless ENABLED); the positions after it."""
+        brake = self.state is not DriveState.ENABLED and self.cfg.drive.brake_when_disabled
+        if self.axes == 1:
+            self.plant.advance(self.applied_torque, dt, brake=brake)
+            return (self.plant.position,)
+        self.plant.advance(np.asarray(self.applied_torque), dt, brake=brake)
+        return self.plant.position.tolist()
+
+    def _check_limits(self, positions: Any) -> None:
+        """Position, then speed (a drive trips on overspeed long before a runaway arm reaches its
+        position limits: the trip that matters after a controller stall)."""
+        lo, hi = self.cfg.drive.position_limits
+        for pos in positions:
+            if not lo <= pos <= hi:
+                self.fault(FaultCode.POSITION_LIMIT, int(round(pos * 1000)))
+                return
+        vmax = self.cfg.drive.velocity_limit
+        velocities = (self.plant.velocity,) if self.axes == 1 else self.plant.velocity.tolist()
+        for vel in velocities:
+            if not -vmax <= vel <= vmax:
+                self.fault(FaultCode.OVERSPEED, int(round(vel * 100)))
+                return
+
+    def _lockstep_period(self, now: float) -> None:
+        """One simulated period has passed: a heartbeat every heartbeat_interval of simulated time."""
+        self.periods += 1
+        if self.periods % self.commands_per_heartbeat == 0:
+            self.heartbeat()
+        self.next_heartbeat = now + self.cfg.drive.heartbeat_interval
+
+    def cycle(self, arrivals: Sequence[tuple[float, int, bytes]]) -> None:
+        """One control period in lockstep with the link impaired (:mod:`tdc_hil.wire.impairment`).
+
+        ``arrivals`` are the frames that reach the drive during the period, ``(offset, id, data)``
+        with ``offset`` seconds into it, in order. A command acts from its arrival on: the plant runs
+        the torque the drive holds up to the arrival and the command's torque for the rest of the
+        period (zero-order hold: a drive that applies a command when it comes). At the end the drive
+        checks its limits and answers the newest command it took in the period; a period without one
+        is answered by nothing (the tdc drive answers commands) and, ``watchdog_periods`` of them in a
+        row while enabled, trips the watchdog: simulated time, never the wall clock. With every frame
+        at offset 0 a period is exactly :meth:`on_command`'s."""
+        cycle = self._cycle = _Cycle()
+        try:
+            for offset, fid, data in arrivals:
+                cycle.offset = offset
+                self.handle_frame(fid, data)
+        finally:
+            self._cycle = None
+        positions = self._run_plant(self.period - cycle.done)
+        enabled = self.state is DriveState.ENABLED
+        if enabled:
+            self._check_limits(positions)
+        if cycle.seq is not None:
+            self._silent_periods = 0
+            self._reply(cycle.seq, self.clock(), positions)
+        else:
+            self._silent_periods += 1
+            if enabled and self._silent_periods >= self.cfg.drive.watchdog_periods:
+                self.fault(FaultCode.WATCHDOG)
+        self._lockstep_period(self.clock())
 
     def _status(self) -> int:
         brake = self.state is not DriveState.ENABLED and self.cfg.drive.brake_when_disabled
@@ -368,7 +435,7 @@ class DriveNode:
         if self.state is DriveState.FAULT:
             self._send_fault()
         # the node's clock: wall time, or in lockstep the simulated time (one period per command)
-        elapsed = self.counters.commands * self.period if self.mode == "lockstep" else self.clock() - self.started
+        elapsed = self.periods * self.period if self.mode == "lockstep" else self.clock() - self.started
         uptime = int(elapsed * 1000)
         lockstep = self.mode == "lockstep"
         for node in self.nodes:

@@ -170,16 +170,15 @@ def test_run_dash_c_lugre_works_from_the_command_line(tmp_path: Any) -> None:
 
 
 def test_the_comparison_is_one_sweep() -> None:
-    """lugre_compensation.yaml: PID, TDCIVF and the compensator for model_scale 0.7, 1 and 1.3, nine cases
-    (the parameter is a full path, so PID's and TDCIVF's cases carry it unused: their three cases
-    each hash alike, the same run)."""
+    """lugre_compensation.yaml: the compensator for model_scale 0.7, 1 and 1.3 and, since PID and TDCIVF
+    have no model_scale, one reference case each (their settings as the file has them)."""
     from tdc_hil.study.sweep import plan_sweep
 
     plan = plan_sweep(str(SWEEP_FILE))
-    assert [c.name for c in plan.cases] == [f"model_scale={v}_{law}" for v in ("0.7", "1", "1.3")
-                                            for law in ("pid", "tdcivf", "lugre")]
-    hashes: dict[str, set[str]] = {}
+    assert [c.name for c in plan.cases] == ["pid_reference", "tdcivf_reference",
+                                            *(f"model_scale={v}_lugre" for v in ("0.7", "1", "1.3"))]
+    assert [c.reference for c in plan.cases] == [True, True, False, False, False]
+    assert [c.value for c in plan.cases] == [None, None, 0.7, 1.0, 1.3]
     for c in plan.cases:
-        hashes.setdefault(c.controller, set()).add(c.hash)
         assert c.config["plant"]["friction"] == "lugre"
-    assert len(hashes["pid"]) == len(hashes["tdcivf"]) == 1 and len(hashes["lugre"]) == 3
+        assert c.config["controllers"]["lugre"]["model_scale"] == (c.value if c.controller == "lugre" else 1.0)

@@ -5,11 +5,9 @@
 #
 #   tdc-hil sweep configs/experiments/lugre_compensation.yaml --out /tmp/repro --json
 #
-# The parameter is a full path (controllers.lugre.model_scale), not the controller.KEY shorthand:
-# sweep applies controller.KEY to each case's own law and refuses a law that lacks the key, so
-# PID and TDCIVF could not share this sweep. With the full path their cases carry the lugre
-# setting unused: they run once per value and give the same numbers for each (their own settings,
-# plant and trajectory do not change).
+# controller.model_scale is the lugre law's own key; PID and TDCIVF, which have no model, run once
+# each as reference cases (pid_reference, tdcivf_reference: their settings as below), drawn as
+# horizontal lines against the model error.
 experiment:
   name: lugre_compensation
   description: "LuGre arm: PID, TDCIVF and PID + LuGre observer, its model exact and 30 % off"
@@ -71,6 +69,6 @@ controllers:
 
 sweep:
   figure: "future work 3"
-  parameter: controllers.lugre.model_scale
+  parameter: controller.model_scale
   values: [0.7, 1.0, 1.3]
   controllers: [pid, tdcivf, lugre]

@@ -1,9 +1,9 @@
 """Experiment configuration: YAML -> validated, frozen objects.
 
 An experiment file has the sections ``experiment``, ``plant``, ``drive``, ``trajectory``,
-``controllers`` and optionally ``runtime`` and ``sweep``. The plant and drive sections are what the
-simulated drive process needs; the rest is the controller side. Reading files is
-:mod:`tdc_hil.config.files`; ``--set`` paths are :mod:`tdc_hil.config.paths`.
+``controllers`` and optionally ``runtime``, ``link`` (:mod:`tdc_hil.config.link`) and ``sweep``. The
+plant and drive sections are what the simulated drive process needs; the rest is the controller side.
+Reading files is :mod:`tdc_hil.config.files`; ``--set`` paths are :mod:`tdc_hil.config.paths`.
 """
 
 from __future__ import annotations
@@ -12,6 +12,7 @@ import dataclasses
 from dataclasses import dataclass, field
 from typing import Any, Literal
 
+from tdc_hil.config.link import LinkConfig
 from tdc_hil.config.schema import to_plain
 from tdc_hil.errors import ConfigError
 
@@ -500,6 +501,10 @@ class RuntimeConfig:
                                    "handshake timeout runs)", "s", gt=0))
     realtime_priority: int = field(default=50, metadata=_m("SCHED_FIFO priority when permitted (0: off)", ge=0, le=99))
     cpu: int | None = field(default=None, metadata=_m("pin the loop to this CPU", ge=0))
+    late_replies: Literal["hold", "use"] | None = field(
+        default=None, metadata=_m("a reply that comes after its tick: hold (count it, keep the last sample) or use "
+                                  "it as the newest sample when it is newer (null: use with link.impairment, "
+                                  "hold otherwise)"))
 
 
 @dataclass(frozen=True)
@@ -526,7 +531,14 @@ class Experiment:
     trajectory: TrajectoryConfig = Eq33Trajectory()
     controllers: ControllersConfig = ControllersConfig()
     runtime: RuntimeConfig = RuntimeConfig()
+    link: LinkConfig = LinkConfig()
     sweep: SweepConfig | None = None
+
+    @property
+    def uses_late_replies(self) -> bool:
+        """Whether a reply that came after its tick becomes the newest sample (``runtime.late_replies``)."""
+        policy = self.runtime.late_replies
+        return policy == "use" or (policy is None and self.link.impairment is not None)
 
     @property
     def period(self) -> float:

@@ -42,8 +42,9 @@ from tdc_hil.loop.profile import DriveProfile
 from tdc_hil.loop.result import BusLoad, CpuPerTick, RunResult, timing_of
 from tdc_hil.loop.tdc.profile import TdcProfile
 from tdc_hil.wire.busload import BusLoadMeter
-from tdc_hil.wire.embedded import EmbeddedPort, embedded_channel, open_embedded
-from tdc_hil.wire.ports import BusSpec, open_bus
+from tdc_hil.wire.embedded import embedded_channel, open_embedded
+from tdc_hil.wire.impairment import ImpairedPort, LockstepImpairedPort, RealtimeImpairedPort
+from tdc_hil.wire.ports import BusSpec, Port, open_bus
 
 DriveMode = Literal["spawn", "external"]
 
@@ -75,7 +76,7 @@ class DriveHandle:
 
 @contextlib.contextmanager
 def embedded_drive(exp: Experiment, mode: Mode, clock: Clock,
-                   threaded: bool) -> Iterator[tuple[EmbeddedPort, Callable[[], None] | None, DriveHandle]]:
+                   threaded: bool) -> Iterator[tuple[Port, Callable[[], None] | None, DriveHandle]]:
     """The drive in this process on ``clock``; yields (controller port, pump or None, handle).
 
     ``threaded``: the drive runs in its own thread (realtime on the real clock); otherwise it is
@@ -111,11 +112,21 @@ def embedded_drive(exp: Experiment, mode: Mode, clock: Clock,
         node.shutdown()
         return ""
 
+    port: Port = ctl
+    if exp.link.impairment is not None:  # lockstep: the impaired link runs the drive's periods
+        if threaded:
+            port = RealtimeImpairedPort(ctl, exp.link.impairment, exp.period)
+        elif mode == "lockstep" and pump is not None:
+            port = LockstepImpairedPort(ctl, exp.link.impairment, exp.period, node.cycle, pump)
+            pump = port.pump
+        else:
+            raise UserError("link.impairment: a realtime run on a simulated clock is not supported "
+                            "(lockstep runs the model in simulated time, realtime on the wall clock)")
     try:
-        yield ctl, pump, DriveHandle(os.getpid(), stop)
+        yield port, pump, DriveHandle(os.getpid(), stop)
     finally:
         stop()
-        ctl.close()
+        port.close()
         drv.close()
 
 
@@ -189,7 +200,12 @@ def run_one(exp: Experiment, controller: str, spec: BusSpec, mode: Mode, drive: 
         with embedded_drive(exp, mode, clock, threaded) as (embedded, pump, handle):
             return _run(exp, law, Link(embedded, clock, pump), mode, handle, "embedded", sink_factory,
                         stop_requested, notes)
-    port = open_bus(spec)
+    if exp.link.impairment is not None and mode == "lockstep":
+        raise UserError("link.impairment in lockstep needs the embedded bench (no --bus): it runs the drive's "
+                        "periods in simulated time; over a bus use --mode realtime")
+    port: Port = open_bus(spec)
+    if exp.link.impairment is not None:
+        port = RealtimeImpairedPort(port, exp.link.impairment, exp.period)
     try:
         link = Link(port, clock)
         if drive == "spawn":
@@ -234,17 +250,28 @@ def _run(exp: Experiment, law: ControlLaw, link: Link, mode: Mode, handle: Drive
     before: list[float | None] = [None, None]
     cpu0 = 0.0
 
+    impaired = link.port if isinstance(link.port, ImpairedPort) else None
+
     def started() -> None:  # from the first tick: the drive's start-up and the handshake are not ticks
         nonlocal before, cpu0
         meter.start()
+        if impaired is not None:
+            impaired.start()
         before = [procfs.cpu_seconds(p) if p else None for p in pids]
         cpu0 = time.process_time()
 
-    record = node.run(started, meter.stop)
+    def ended() -> None:
+        meter.stop()
+        if impaired is not None:
+            impaired.stop()
+
+    record = node.run(started, ended)
     cpu = time.process_time() - cpu0 if cpu0 else 0.0
     after = [procfs.cpu_seconds(p) if p else None for p in pids]
     notes.extend(node.notes)
     frames = profile.frames()
+    if impaired is not None:
+        frames.update(impaired.counters())
     n = record.error.shape[0]
     ticks = max(n, 1)
     per_tick = [None if a is None or b is None else round((a - b) / ticks * 1e6, 2) for a, b in zip(after, before)]

@@ -67,17 +67,25 @@ def errors_figure(cases: Sequence[Any], title: str) -> Figure:
 
 
 def metrics_figure(cases: Sequence[Any], title: str, xlabel: str) -> Figure:
-    """Maximum and mean absolute error against the swept parameter, one line per law (Figs. 4c, 4d)."""
+    """Maximum and mean absolute error against the swept parameter, one line per law (Figs. 4c, 4d); a
+    law that lacks the parameter (a reference case) as a horizontal line."""
     fig = Figure(figsize=(9.0, 4.0), layout="constrained")
     ax_max, ax_mean = fig.subplots(1, 2)
     laws = list(dict.fromkeys(c.controller for c in cases))
     for i, law in enumerate(laws):
         mine = sorted((c for c in cases if c.controller == law and isinstance(c.value, (int, float))),
                       key=lambda c: float(c.value))
+        refs = [c for c in cases if c.controller == law and getattr(c, "reference", False)]
         x = [float(c.value) for c in mine]
         for ax, key in ((ax_max, "max_abs_error_rad"), (ax_mean, "mean_abs_error_rad")):
             y = [c.metrics.get(key) if c.metrics.get(key) is not None else np.nan for c in mine]
-            ax.plot(x, y, marker="os^d"[i % 4], linestyle="-", color=f"C{i % 10}", label=law_label(law))
+            if mine:
+                ax.plot(x, y, marker="os^d"[i % 4], linestyle="-", color=f"C{i % 10}", label=law_label(law))
+            for r in refs:
+                level = r.metrics.get(key)
+                if level is not None:
+                    ax.axhline(level, color=f"C{i % 10}", linestyle=LAW_STYLES.get(law, "--"), linewidth=1.2,
+                               label=f"{law_label(law)} (reference)")
     ax_max.set_ylabel(r"max $|\theta_d - \theta|$ [rad]")
     ax_mean.set_ylabel(r"mean $|\theta_d - \theta|$ [rad]")
     ax_max.set_title("maximum absolute error")

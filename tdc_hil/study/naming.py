@@ -41,13 +41,18 @@ def case_name(parameter: str | None, value: Any, controller: str, index: int = 0
     return safe(f"{key}={shown if shown is not None else f'v{index}'}_{controller}")
 
 
+def reference_case_name(controller: str) -> str:
+    """The one case of a law that lacks the swept ``controller.KEY``: ``pid_reference``."""
+    return safe(f"{controller}_reference")
+
+
 def law_label(name: str) -> str:
     return {"pid": "PID", "afc": "PID + AFC", "ifbic": "IFBIC", "tdcivf": "TDCIVF", "lugre": "PID + LuGre", "cartesian_ifbic": "Cartesian IFBIC",
             "cartesian_tdcivf": "Cartesian TDCIVF"}.get(name, name)
 
 def value_label(parameter: str | None, value: Any, controller: str) -> str:
-    """``$C_c$ = 20 Nm`` (mathtext for the figures)."""
-    if parameter is None:
+    """``$C_c$ = 20 Nm`` (mathtext for the figures); "" without a parameter or a value (a reference case)."""
+    if parameter is None or value is None:
         return ""
     symbol = SYMBOLS.get(parameter, parameter.split(".")[-1])
     unit = unit_of(parameter, controller)

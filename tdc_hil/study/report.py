@@ -21,7 +21,7 @@ from pathlib import Path
 from typing import Any
 
 from tdc_hil.config.experiment import Experiment
-from tdc_hil.config.paths import for_controller, unit_of, value_at
+from tdc_hil.config.paths import CONTROLLER_SHORTHAND, exists, for_controller, unit_of, value_at
 from tdc_hil.errors import UserError
 from tdc_hil.logs.metrics import TrackingError
 from tdc_hil.logs.reader import RunLog, read_log
@@ -49,7 +49,14 @@ class CaseRecord:
     label: str = ""
     value_label: str = ""
     kd: float | None = None
+    reference: bool = False
+    """A law without the swept ``controller.KEY``: run once, drawn as a horizontal line."""
     extra: dict[str, Any] = field(default_factory=dict)
+
+def lacks_parameter(parameter: str, controller: str) -> bool:
+    """Whether the swept ``controller.KEY`` names nothing of this law (a reference case of the sweep)."""
+    return parameter.split(".")[0] == CONTROLLER_SHORTHAND and not exists(for_controller(parameter, controller))
+
 
 def find_logs(log_dir: str | Path) -> list[Path]:
     """Every ``*.mcap`` below ``log_dir`` (not in hidden folders such as a sweep's ``.partial``)."""
@@ -74,7 +81,8 @@ def collect_records(paths: Sequence[str | Path], log_dir: str | Path) -> list[Ca
         config = log.config
         sweep = config.get("sweep") if isinstance(config.get("sweep"), dict) else None
         parameter = sweep.get("parameter") if sweep else None
-        value = value_at(config, for_controller(parameter, log.controller)) if parameter else None
+        reference = bool(parameter) and lacks_parameter(str(parameter), log.controller)
+        value = value_at(config, for_controller(parameter, log.controller)) if parameter and not reference else None
         order: tuple[Any, ...] = (1 << 30, 1 << 30, path.name)
         if sweep:
             shown = [format_value(v) for v in sweep.get("values") or []]
@@ -91,7 +99,7 @@ def collect_records(paths: Sequence[str | Path], log_dir: str | Path) -> list[Ca
             name=path.stem, path=path, rel=rel, log=log, exp=exp, controller=log.controller,
             experiment=log.experiment, description=str(config.get("experiment", {}).get("description", "")),
             figure=str(sweep.get("figure") or "") if sweep else "", parameter=parameter, value=value, order=order,
-            metrics=case_metrics(log), kd=impedance_stiffness(exp, log.controller)))
+            metrics=case_metrics(log), kd=impedance_stiffness(exp, log.controller), reference=reference))
     return records
 
 def group_records(records: Sequence[CaseRecord]) -> list[tuple[str, list[CaseRecord]]]:
@@ -137,7 +145,7 @@ def case_table(cases: Sequence[CaseRecord]) -> str:
         m = c.metrics
         row = [f"`{c.name}`", law_label(c.controller)]
         if param:
-            row.append(format_value(c.value) or str(c.value))
+            row.append("reference" if c.reference else format_value(c.value) or str(c.value))
         e = TrackingError.from_json(m)
         row += [fmt(e.max, ".6f"), fmt(e.mean, ".6f"), fmt(e.rms, ".6f"),
                 fmt(m["rms_torque_nm"], ".3f"), fmt(m["peak_ivf_torque_nm"], ".3f"), str(m["ticks"]), _status(c)]
@@ -193,7 +201,7 @@ def _group_header(name: str, cases: Sequence[CaseRecord]) -> list[str]:
     exp_cfg = cfg.get("experiment", {})
     bits = []
     if first.parameter:
-        values = list(dict.fromkeys(format_value(c.value) or str(c.value) for c in cases))
+        values = list(dict.fromkeys(format_value(c.value) or str(c.value) for c in cases if not c.reference))
         unit = unit_of(first.parameter, first.controller)
         bits.append(f"swept `{first.parameter}` over {', '.join(values)}{' ' + unit if unit else ''}")
     bits.append("laws " + ", ".join(dict.fromkeys(law_label(c.controller) for c in cases)))

@@ -2,7 +2,9 @@
 
 A case is one (value, controller) of the sweep: the experiment file, the command line's ``--set``
 overrides, then ``parameter=value`` applied for that controller alone (so ``controller.gamma``
-means ``controllers.<case's controller>.gamma``). Each case is an ordinary run through
+means ``controllers.<case's controller>.gamma``). A law that has no such key (PID in a sweep of
+``controller.mbar``) runs once, as the file has it: a reference case (``<law>_reference``, drawn as a
+horizontal line against the swept value). Each case is an ordinary run through
 :func:`tdc_hil.loop.session.run_experiment` (its own drive, its own MCAP writer), written to a private
 ``.partial/`` folder and moved into place as ``OUT/<experiment>/<case>.mcap`` when it is finished,
 so a log under its case name is always a whole run.
@@ -50,8 +52,8 @@ from tdc_hil.logs.metrics import TrackingError
 from tdc_hil.logs.reader import read_log
 from tdc_hil.loop.session import run_experiment
 from tdc_hil.study.measures import case_metrics
-from tdc_hil.study.naming import case_name, safe
-from tdc_hil.study.report import collect_records, write_report
+from tdc_hil.study.naming import case_name, reference_case_name, safe
+from tdc_hil.study.report import collect_records, lacks_parameter, write_report
 from tdc_hil.study.tables import case_status
 from tdc_hil.wire.ports import parse_bus_spec
 
@@ -97,6 +99,9 @@ class Case:
     path: str
     ticks: int
     overrides: tuple[str, ...]
+    reference: bool = False
+    """A law without the swept ``controller.KEY``: one case at the first value, nothing overridden (a
+    horizontal reference line in the report)."""
 
     def spec(self, source: str, mode: str, bus: str) -> dict[str, Any]:
         """Everything a worker needs (plain data: pickles for a process pool and for Dask)."""
@@ -155,7 +160,10 @@ def plan_sweep(path: str, overrides: list[str] | None = None, out: str | None = 
         for controller in controllers:
             case_raw = raw
             case_overrides = list(overrides or [])
-            if sweep.parameter is not None:
+            reference = sweep.parameter is not None and lacks_parameter(sweep.parameter, controller)
+            if reference and index > 0:
+                continue
+            if sweep.parameter is not None and not reference:
                 shown = json.dumps(value) if not isinstance(value, str) else value
                 case_overrides.append(f"{sweep.parameter}={shown}")
                 try:
@@ -163,17 +171,22 @@ def plan_sweep(path: str, overrides: list[str] | None = None, out: str | None = 
                 except ConfigError as exc:
                     raise ConfigError(f"{path}: sweep.parameter {sweep.parameter!r}: "
                                       f"{str(exc).removeprefix('--set ')}") from None
-            name = case_name(sweep.parameter, value, controller, index)
+            name = reference_case_name(controller) if reference else case_name(sweep.parameter, value, controller,
+                                                                                 index)
             if name in seen:
                 raise ConfigError(f"{path}: sweep.values: two cases would be named {name!r} "
                                   f"(values {index} and {seen[name]})")
             seen[name] = index
             exp = experiment_from_dict(case_raw, f"{path} (case {name})")
             config = exp.to_dict()
-            plan.cases.append(Case(name, controller, sweep.parameter, value, config,
+            plan.cases.append(Case(name, controller, sweep.parameter, None if reference else value, config,
                                    case_hash(config, controller, mode, str(spec)),
-                                   str(exp_dir / f"{name}.mcap"), exp.ticks, tuple(case_overrides)))
+                                   str(exp_dir / f"{name}.mcap"), exp.ticks, tuple(case_overrides), reference))
+    if sweep.parameter is not None and all(c.reference for c in plan.cases):
+        raise ConfigError(f"{path}: sweep.parameter {sweep.parameter!r}: no selected controller "
+                          f"({', '.join(controllers)}) has it")
     return plan
+
 
 
 # ------------------------------------------------------------------------------------ resume
@@ -365,8 +378,11 @@ def _dask(specs: list[dict[str, Any]], scheduler: str | None,
 def case_entry(case: Case, figures: dict[str, Any], resumed: bool) -> dict[str, Any]:
     """One case of the ``--json`` document."""
     entry: dict[str, Any] = {"name": case.name,
-                             "params": {case.parameter: case.value} if case.parameter is not None else {},
+                             "params": {case.parameter: case.value} if case.parameter is not None
+                             and not case.reference else {},
                              "controller": case.controller}
+    if case.reference:
+        entry["reference"] = True
     for key in CASE_KEYS:
         if key in figures or not key.endswith("_m"):
             entry[key] = figures.get(key)

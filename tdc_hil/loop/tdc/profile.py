@@ -26,13 +26,13 @@ class TdcProfile:
         self.mode = mode
         self.codec = Codec(d.encoder_counts_per_rev)
         self.nodes = [d.node_id + i for i in range(exp.plant.joints)]
-        self.tracker = ReplyTracker(self.codec, self.nodes, d.ft_sensor.node_id)
+        self.tracker = ReplyTracker(self.codec, self.nodes, d.ft_sensor.node_id, exp.uses_late_replies)
         self.notes: list[str] = []
         self.seq = 0
 
     @property
     def reply(self) -> Reply:
-        return self.tracker.reply
+        return self.tracker.sample
 
     def bring_up(self, stop_requested: Callable[[], bool]) -> None:
         runtime = self.exp.runtime

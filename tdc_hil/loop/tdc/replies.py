@@ -6,6 +6,12 @@ A reply echoes the seq of the command it answers, so the tracker tells fresh rep
 bus). Frames that are not replies are heartbeats and fault frames (which update the drive's state),
 commands from someone else, frames for other nodes, frames that fail their checks, and ids outside
 the map; each is counted, none is acted on beyond that.
+
+``use_late`` (``runtime.late_replies``): a late reply is still counted late, but once every frame
+it needs is in (every encoder and the F/T force of one seq) and it is newer than the last sample
+handed out, it stands in for the awaited reply when that one has not come by the end of the wait:
+over a link with a latency of whole periods (:mod:`tdc_hil.wire.impairment`) the newest sample is
+one that answers an older command, as on any bus a controller reads without waiting.
 """
 
 from __future__ import annotations
@@ -34,7 +40,7 @@ COUNTER_KEYS = ("replies", "late_replies", "duplicate_replies", "future_replies"
 class ReplyTracker:
     """The controller's view of its drive nodes (``nodes``, one per axis) and F/T sensor."""
 
-    def __init__(self, codec: Codec, nodes: list[int], sensor_node: int) -> None:
+    def __init__(self, codec: Codec, nodes: list[int], sensor_node: int, use_late: bool = False) -> None:
         self.codec = codec
         self.nodes = nodes
         self.sensor_node = sensor_node
@@ -55,15 +61,36 @@ class ReplyTracker:
         self._encoder_axis = {int(Function.ENCODER) + node: i for i, node in enumerate(nodes)}
         self._force_id = int(Function.FT_FORCE) + sensor_node
         self._reply_ids = {*self._encoder_axis, self._force_id, int(Function.FT_TORQUE) + sensor_node}
+        # use_late: the replies to older commands still being assembled, the newest complete one, and
+        # the seq of the newest sample handed out
+        self.use_late = use_late
+        self._late: dict[int, tuple[list[Encoder | None], tuple[float, float, float] | None]] = {}
+        self._late_reply: Reply | None = None
+        self._late_seq = -1
+        self._used_seq: int | None = None
 
     def expect(self, seq: int) -> None:
         """A command with ``seq`` went out: its replies are the awaited ones from now on."""
+        if self.use_late:  # the sample the last tick used
+            if self.complete:
+                self._used_seq = self._want_seq
+            elif self._late_reply is not None:
+                self._used_seq = self._late_seq
+            self._late_reply = None
         self._want_seq = seq
         self.reply = Reply()
         self.encoder = self.moment = None
         n = len(self.nodes)
         self._encoders = [None] * n
         self._missing = n
+
+    @property
+    def sample(self) -> Reply:
+        """The tick's measurement: the awaited reply, or (``use_late``) the newest late one instead
+        when the awaited one is not complete."""
+        if self._late_reply is not None and not self.complete:
+            return self._late_reply
+        return self.reply
 
     @property
     def complete(self) -> bool:
@@ -129,6 +156,8 @@ class ReplyTracker:
             if function is Function.ENCODER:
                 self.counters["late_replies" if seq not in self._replied_seqs else "duplicate_replies"] += 1
                 self._replied_seqs.add(seq)
+            if self.use_late:
+                self._take_late(fid, seq, value)
         else:
             self.counters["future_replies"] += 1
         return False
@@ -145,6 +174,30 @@ class ReplyTracker:
             self.reply.positions = [position(e.counts) for e in self._encoders]  # type: ignore[union-attr]
             self._replied_seqs.add(value.seq)
             self.counters["replies"] += 1
+
+    def _newer(self, seq: int, than: int | None) -> bool:
+        return than is None or 0 < ((seq - than) & 0xFFFF) < 0x8000
+
+    def _take_late(self, fid: int, seq: int, value: Encoder | FtForce | FtTorque) -> None:
+        """Assemble a late reply; complete and newer than any sample handed out, it is the stand-in."""
+        if not self._newer(seq, self._used_seq) or (self._late_reply is not None and not self._newer(seq, self._late_seq)):
+            return
+        encoders, force = self._late.get(seq) or ([None] * len(self.nodes), None)
+        axis = self._encoder_axis.get(fid)
+        if axis is not None:
+            encoders[axis] = value  # type: ignore[assignment]
+        elif fid == self._force_id:
+            assert isinstance(value, FtForce)
+            force = (value.fx, value.fy, value.fz)
+        if force is None or any(e is None for e in encoders):
+            self._late[seq] = (encoders, force)
+            if len(self._late) > 64:  # the oldest never completed: its frames were lost
+                del self._late[max(self._late, key=lambda s: (self._want_seq - s) & 0xFFFF)]
+            return
+        self._late.pop(seq, None)
+        position = self.codec.position
+        self._late_reply = Reply([position(e.counts) for e in encoders], force)  # type: ignore[union-attr]
+        self._late_seq = seq
 
     def frames(self) -> dict[str, int]:
         return {k: int(self.counters[k]) for k in COUNTER_KEYS}
