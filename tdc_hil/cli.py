@@ -215,6 +215,24 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_tune(args: argparse.Namespace) -> int:
+    from tdc_hil.study.tables import render_tune
+    from tdc_hil.study.tune import TuneSettings, tune
+
+    settings = TuneSettings(**{k: getattr(args, k) for k in TuneSettings.__dataclass_fields__
+                               if getattr(args, k, None) is not None})
+    with StopFlag() as stop:
+        doc = tune(args.experiment, args.controller, settings, overrides=args.set or [], out=args.out, mode=args.mode,
+                   bus=args.bus, jobs=args.jobs, executor=args.executor, scheduler=args.scheduler, force=args.force,
+                   stop_requested=stop)
+    for note in doc.get("notes", []):
+        print(f"tdc-hil: note: {note}", file=sys.stderr)
+    print(json.dumps(doc, indent=2) if args.json else render_tune(doc))
+    if stop.signame is not None:
+        raise Interrupted(stop.signame)
+    return 0
+
+
 def cmd_report(args: argparse.Namespace) -> int:
     from tdc_hil.study.report import report_command
 
@@ -307,6 +325,33 @@ def build_parser() -> ArgumentParser:
     w.add_argument("--force", action="store_true", help="re-run every case, even those whose log is up to date")
     w.add_argument("--json", action="store_true", help="print one JSON document on stdout")
     w.set_defaults(func=cmd_sweep)
+
+    t = sub.add_parser("tune", help="tune a law's gains: section 2.6 for TDCIVF, a generic search for AFC")
+    t.add_argument("experiment", metavar="EXP.yaml", help="experiment file (its trajectory, target impedance, plant)")
+    t.add_argument("--controller", "-c", required=True, choices=("tdcivf", "afc"))
+    t.add_argument("--jobs", "-j", type=int, default=1, help="candidates run at once (the next steps of a rise)")
+    t.add_argument("--out", help="directory for OUT/<experiment>_tune_<law>/ (default: logs/tune)")
+    t.add_argument("--mode", choices=("lockstep", "realtime"), default="lockstep")
+    t.add_argument("--bus", help="vcan0 | INTERFACE:CHANNEL (default: the embedded in-process bench)")
+    t.add_argument("--set", action="append", metavar="KEY=VALUE", help="override a config key of every candidate")
+    t.add_argument("--executor", choices=("local", "dask"), default="local")
+    t.add_argument("--scheduler", metavar="ADDRESS", help="--executor dask: the scheduler, e.g. tcp://host:8786")
+    t.add_argument("--force", action="store_true", help="re-run every candidate, even those whose log is up to date")
+    t.add_argument("--json", action="store_true", help="print one JSON document on stdout")
+    t.add_argument("--noise-threshold", type=float, help="step 4: 'noisy' above this torque noise ratio (0.1)")
+    t.add_argument("--noise-cutoff-hz", type=float, help="the noise ratio's cut-off frequency (100 Hz)")
+    t.add_argument("--mbar-start", type=float, help="step 4: the first Mbar (0.01)")
+    t.add_argument("--mbar-factor", type=float, help="step 4: Mbar's geometric step (2)")
+    t.add_argument("--mbar-steps", type=int, help="step 4: at most this many values (14)")
+    t.add_argument("--gamma-start", type=float, help="step 5: the first Gamma after 0 (5 1/s)")
+    t.add_argument("--gamma-factor", type=float, help="step 5: Gamma's geometric step (2)")
+    t.add_argument("--gamma-steps", type=int, help="step 5: at most this many values (12)")
+    t.add_argument("--min-improvement", type=float, help="step 5: stop when a step improves the error by less "
+                                                         "than this fraction (0.05)")
+    t.add_argument("--torque-limit", type=float, help="step 5: peak torque limit (Nm; default the command clamp)")
+    t.add_argument("--error", choices=("max", "mean", "rms"), help="the error judged: max (default), mean or rms |e|")
+    t.add_argument("--budget", type=int, help="afc: the search's budget of runs (30)")
+    t.set_defaults(func=cmd_tune)
 
     rp = sub.add_parser("report", help="the sweep report (report.md, PNG figures) from existing MCAP logs")
     rp.add_argument("log_dir", metavar="LOG_DIR", help="directory with the logs (searched recursively)")

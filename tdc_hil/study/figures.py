@@ -35,7 +35,8 @@ def save(fig: Figure, path: str) -> None:
     fig.savefig(path, dpi=DPI)
 
 
-def _finish(ax: Any) -> None:
+def finish(ax: Any) -> None:
+    """An axes done: the grid and the legend."""
     ax.grid(True, linewidth=0.4, alpha=0.5)
     ax.legend(loc="best", fontsize="small")
 
@@ -44,7 +45,7 @@ def _finish_time(*axes: Any) -> None:
     """Axes whose x is time: the label, the grid and the legend."""
     for ax in axes:
         ax.set_xlabel("time [s]")
-        _finish(ax)
+        finish(ax)
 
 
 def _col(case: Any, name: str) -> np.ndarray:
@@ -62,7 +63,7 @@ def errors_figure(cases: Sequence[Any], title: str) -> Figure:
     ax.set_xlabel("time [s]")
     ax.set_ylabel(r"tracking error $\theta_d - \theta$ [rad]")
     ax.set_title(title)
-    _finish(ax)
+    finish(ax)
     return fig
 
 
@@ -93,7 +94,7 @@ def metrics_figure(cases: Sequence[Any], title: str, xlabel: str) -> Figure:
     for ax in (ax_max, ax_mean):
         ax.set_xlabel(xlabel)
         ax.set_ylim(bottom=0.0)
-        _finish(ax)
+        finish(ax)
     fig.suptitle(title)
     return fig
 
@@ -279,7 +280,7 @@ def circle_figure(cases: Sequence[Any], title: str) -> Figure:
     ax_err.set_ylabel(r"tracking error $|x_d - x|$ [mm]")
     ax_err.set_title("(b) tracking error")
     for ax in (ax_xy, ax_err):
-        _finish(ax)
+        finish(ax)
     fig.suptitle(title)
     return fig
 
@@ -294,7 +295,7 @@ def impedance_error_figure(cases: Sequence[Any], title: str) -> Figure:
     ax.set_xlabel("time [s]")
     ax.set_ylabel(r"$|M_{xd}(\ddot x_d-\ddot x)+B_{xd}(\dot x_d-\dot x)+K_{xd}(x_d-x)+F_s|$ [N]")
     ax.set_title(title)
-    _finish(ax)
+    finish(ax)
     return fig
 
 

@@ -14,6 +14,7 @@ from tdc_hil.config.experiment import Experiment, ImpedanceConfig
 from tdc_hil.config.files import experiment_from_dict
 from tdc_hil.errors import ConfigError, LogFileError
 from tdc_hil.laws.tdc import impedance_gains
+from tdc_hil.laws.trajectories import make_trajectory
 from tdc_hil.logs.compare import run_figures
 from tdc_hil.logs.reader import RunLog
 
@@ -23,6 +24,72 @@ IMPEDANCE_BAND_S = 0.1
 
 IMPEDANCE_WINDOWS_S = (0.0, 0.01, 0.05, IMPEDANCE_BAND_S)  # reported side by side: 0 = per tick
 
+NOISE_CUTOFF_HZ = 100.0
+"""Where a joint's commanded torque stops being the task's and starts being noise (see
+:func:`torque_noise_ratio`)."""
+
+
+def torque_noise_ratio(torque: np.ndarray, rate_hz: float, cutoff_hz: float = NOISE_CUTOFF_HZ) -> float:
+    """How noisy a joint is (section 2.6, step 4: "stop increasing Mbar when robot joints become
+    noisy"): the RMS of the commanded torque above ``cutoff_hz`` over its RMS below it (its mean
+    removed; one FFT of the whole run, Parseval's split of the energy at the cut-off).
+
+    Why this measure: TDE's noise is the encoder's quantisation differenced twice (eq. 24) and
+    scaled by Mbar, ``Mbar q / L^2`` per count, white before the loop shapes it and rising towards the
+    Nyquist frequency as the TDE loop's own poles (at fs/4 for the pure estimate) approach the unit
+    circle; the torque the task needs (the trajectory, the target dynamics' omega_d, the Coulomb
+    reversals) lies below a few tens of Hz. A cut-off of 100 Hz (ten times the Table 1 trajectory's
+    content, a fifth of the 500 Hz Nyquist frequency) splits the two, and the ratio is an inverse
+    signal-to-noise ratio of the actuator command: 0.1 is noise at a tenth (-20 dB) of the torque
+    that does the work. A run without torque below the cut-off (nothing to do) is infinitely noisy
+    if it has any above it, and 0 if it has none."""
+    x = np.asarray(torque, dtype=float)
+    x = x[np.isfinite(x)]
+    if x.size < 4:
+        return 0.0
+    spectrum = np.abs(np.fft.rfft(x - x.mean())) ** 2
+    freq = np.fft.rfftfreq(x.size, 1.0 / rate_hz)
+    high = float(np.sum(spectrum[freq >= cutoff_hz]))
+    low = float(np.sum(spectrum[freq < cutoff_hz]))
+    if low == 0.0:
+        return math.inf if high > 0.0 else 0.0
+    return math.sqrt(high / low)
+
+
+def joint_errors(log: RunLog, exp: Experiment | None = None) -> np.ndarray:
+    """The tracking error theta_d - theta per tick and joint, (n ticks, joints): the logged ``error``
+    for one joint; for n the recorded trajectory sampled at each tick's t against ``theta_1..n``
+    (the log keeps only the error's norm)."""
+    layout = log.layout
+    if layout.joints == 1:
+        return log.column("error")[:, None]
+    exp = exp if exp is not None else recorded_experiment(log)
+    if exp is None:
+        raise LogFileError(f"{log.path}: no readable recorded configuration for the joints' desired positions")
+    traj = make_trajectory(exp.trajectory)
+    theta = np.column_stack([log.column(name) for name in layout.positions])
+    desired = np.array([np.broadcast_to(traj.sample(float(t))[0], (layout.joints,)) for t in log.column("t")])
+    return np.asarray(desired - theta)
+
+
+def joint_figures(log: RunLog, cutoff_hz: float = NOISE_CUTOFF_HZ) -> list[dict[str, float]]:
+    """Per joint: max / mean / RMS |error| (rad), the torque noise ratio above ``cutoff_hz`` and the peak
+    |torque| (Nm), from the tick table."""
+    t = log.column("t")
+    rate = 1.0 / float(np.median(np.diff(t))) if t.size > 1 else 1000.0
+    errors = joint_errors(log)
+    out = []
+    for j, name in enumerate(log.layout.torques):
+        e = np.abs(errors[:, j])
+        tau = log.column(name)
+        out.append({"max_abs_error_rad": float(e.max()) if e.size else math.nan,
+                    "mean_abs_error_rad": float(e.mean()) if e.size else math.nan,
+                    "rms_error_rad": float(np.sqrt(np.mean(e * e))) if e.size else math.nan,
+                    "noise_ratio": torque_noise_ratio(tau, rate, cutoff_hz),
+                    "peak_torque_nm": float(np.nanmax(np.abs(tau))) if tau.size else math.nan})
+    return out
+
+
 def case_metrics(log: RunLog) -> dict[str, Any]:
     """A run's figures from its tick table (never from its summary, so a truncated log works too)."""
     f = run_figures(log)
@@ -30,6 +97,9 @@ def case_metrics(log: RunLog) -> dict[str, Any]:
     out.update({k: v for k, v in f.items() if k.startswith(("max_abs_error_", "mean_abs_error_", "rms_error_"))})
     out["peak_torque_nm"] = _peak(log, "torque")
     out["peak_injection_torque_nm"] = _peak(log, "injection_torque")
+    if log.ticks.shape[0] > 1 and not log.controller.startswith("cartesian"):
+        rate = 1.0 / float(np.median(np.diff(log.column("t"))))
+        out["torque_noise_ratio"] = max(torque_noise_ratio(log.column(n), rate) for n in log.layout.torques)
     exp = recorded_experiment(log)
     if exp is not None and log.controller.startswith("cartesian"):
         coop = cooperation_metrics(log, exp)

@@ -126,7 +126,7 @@ def _status(r: CaseRecord) -> str:
     fault = r.metrics.get("fault")
     return "ok" if not fault else f"fault: {str(fault).replace('|', '/')}"
 
-def _md_table(headers: Sequence[str], rows: Sequence[Sequence[str]]) -> str:
+def md_table(headers: Sequence[str], rows: Sequence[Sequence[str]]) -> str:
     lines = ["| " + " | ".join(headers) + " |", "|" + "|".join("---" if i < 2 else "---:" for i in range(len(headers))) + "|"]
     lines += ["| " + " | ".join(row) + " |" for row in rows]
     return "\n".join(lines)
@@ -150,7 +150,7 @@ def case_table(cases: Sequence[CaseRecord]) -> str:
         row += [fmt(e.max, ".6f"), fmt(e.mean, ".6f"), fmt(e.rms, ".6f"),
                 fmt(m["rms_torque_nm"], ".3f"), fmt(m["peak_ivf_torque_nm"], ".3f"), str(m["ticks"]), _status(c)]
         rows.append(row)
-    return _md_table(headers, rows)
+    return md_table(headers, rows)
 
 def contact_table(cases: Sequence[CaseRecord]) -> str:
     headers = ["case", "law", r"settled $\tau_s$ [Nm]", r"predicted $-K_d(\theta_d-\theta)$ [Nm]",
@@ -166,7 +166,7 @@ def contact_table(cases: Sequence[CaseRecord]) -> str:
                      fmt(k["predicted_interaction_torque_nm"], ".3f"), fmt(k["impedance_residual_nm"], ".3f"),
                      fmt(k["interaction_torque_std_nm"], ".3f"), fmt(100.0 * frac if frac is not None else None, ".1f"),
                      fmt(k["peak_interaction_torque_nm"], ".2f"), fmt(k["rms_sliding_rad_s"], ".4f")])
-    return _md_table(headers, rows) if rows else ""
+    return md_table(headers, rows) if rows else ""
 
 def cooperation_table(cases: Sequence[CaseRecord]) -> str:
     headers = ["case", "law", "free space: max \\|x_d - x\\| [mm]", "pushed: RMS \\|e_imp\\| (0.1 s) [N]",
@@ -189,7 +189,7 @@ def cooperation_table(cases: Sequence[CaseRecord]) -> str:
                      fmt(mm(k.get("pushed_rms_sliding_m_s")), ".3f"),
                      fmt(k.get("steady_force_n"), ".2f"), fmt(mm(k.get("steady_displacement_m")), ".3f"),
                      fmt(mm(k.get("target_displacement_m")), ".3f"), fmt(None if rel is None else 100.0 * rel, ".1f")])
-    return _md_table(headers, rows) if rows else ""
+    return md_table(headers, rows) if rows else ""
 
 def _group_header(name: str, cases: Sequence[CaseRecord]) -> list[str]:
     first = cases[0]

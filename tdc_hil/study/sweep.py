@@ -38,7 +38,7 @@ import signal
 import sys
 import threading
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, TextIO
@@ -64,7 +64,8 @@ MODES = ("lockstep", "realtime")
 EXECUTORS = ("local", "dask")
 
 CASE_KEYS = ("max_abs_error_rad", "mean_abs_error_rad", "rms_error_rad", "max_abs_error_m", "mean_abs_error_m",
-             "rms_error_m", "rms_torque_nm", "peak_torque_nm", "peak_ivf_torque_nm", "peak_injection_torque_nm", "ticks")
+             "rms_error_m", "rms_torque_nm", "peak_torque_nm", "peak_ivf_torque_nm", "peak_injection_torque_nm",
+             "torque_noise_ratio", "ticks")
 
 
 
@@ -158,35 +159,50 @@ def plan_sweep(path: str, overrides: list[str] | None = None, out: str | None = 
     seen: dict[str, int] = {}
     for index, value in enumerate(values):
         for controller in controllers:
-            case_raw = raw
-            case_overrides = list(overrides or [])
             reference = sweep.parameter is not None and lacks_parameter(sweep.parameter, controller)
             if reference and index > 0:
                 continue
-            if sweep.parameter is not None and not reference:
-                shown = json.dumps(value) if not isinstance(value, str) else value
-                case_overrides.append(f"{sweep.parameter}={shown}")
-                try:
-                    case_raw = apply_overrides(raw, [(sweep.parameter, value)], (controller,))
-                except ConfigError as exc:
-                    raise ConfigError(f"{path}: sweep.parameter {sweep.parameter!r}: "
-                                      f"{str(exc).removeprefix('--set ')}") from None
+            settings = [(sweep.parameter, value)] if sweep.parameter is not None and not reference else []
             name = reference_case_name(controller) if reference else case_name(sweep.parameter, value, controller,
                                                                                  index)
             if name in seen:
                 raise ConfigError(f"{path}: sweep.values: two cases would be named {name!r} "
                                   f"(values {index} and {seen[name]})")
             seen[name] = index
-            exp = experiment_from_dict(case_raw, f"{path} (case {name})")
-            config = exp.to_dict()
-            plan.cases.append(Case(name, controller, sweep.parameter, None if reference else value, config,
-                                   case_hash(config, controller, mode, str(spec)),
-                                   str(exp_dir / f"{name}.mcap"), exp.ticks, tuple(case_overrides), reference))
+            try:
+                case = make_case(str(path), raw, name, controller, settings, exp_dir, mode, str(spec),
+                                 list(overrides or []), sweep.parameter, None if reference else value, reference)
+            except ConfigError as exc:
+                if not settings:
+                    raise
+                raise ConfigError(f"{path}: sweep.parameter {sweep.parameter!r}: "
+                                  f"{str(exc).removeprefix('--set ')}") from None
+            plan.cases.append(case)
     if sweep.parameter is not None and all(c.reference for c in plan.cases):
         raise ConfigError(f"{path}: sweep.parameter {sweep.parameter!r}: no selected controller "
                           f"({', '.join(controllers)}) has it")
     return plan
 
+
+def make_case(source: str, raw: dict[str, Any], name: str, controller: str, settings: Sequence[tuple[str, Any]],
+              exp_dir: Path, mode: str, bus: str, overrides: Sequence[str] = (), parameter: str | None = None,
+              value: Any = None, reference: bool = False) -> Case:
+    """One case: ``raw`` (the file with the command line's ``overrides`` applied) with ``settings``
+    (dotted paths, ``controller.KEY`` meaning this case's law) applied, validated and hashed."""
+    case_raw = apply_overrides(raw, list(settings), (controller,)) if settings else raw
+    exp = experiment_from_dict(case_raw, f"{source} (case {name})")
+    config = exp.to_dict()
+    shown = [f"{k}={v if isinstance(v, str) else json.dumps(v)}" for k, v in settings]
+    return Case(name, controller, parameter, value, config, case_hash(config, controller, mode, bus),
+                str(exp_dir / f"{name}.mcap"), exp.ticks, (*overrides, *shown), reference)
+
+
+def plan_cases(source: str, experiment: str, description: str, cases: Sequence[Case], out_dir: Path,
+               mode: str, bus: str) -> SweepPlan:
+    """A plan of cases made elsewhere (:func:`make_case`; the tuner's candidates): run by
+    :func:`run_sweep` like a sweep's, with the same logs, hashes and resuming."""
+    return SweepPlan(source, experiment, description, "", None, (), tuple(dict.fromkeys(c.controller for c in cases)),
+                     mode, bus, out_dir, list(cases))
 
 
 # ------------------------------------------------------------------------------------ resume
@@ -314,7 +330,7 @@ def _check_concurrency(plan: SweepPlan, jobs: int, executor: str) -> None:
 
 def _local(specs: list[dict[str, Any]], jobs: int,
            stop: Callable[[], bool]) -> Iterator[tuple[dict[str, Any], dict[str, Any]]]:
-    if jobs == 1 or len(specs) == 1:
+    if jobs == 1 or len(specs) <= 1:
         for spec in specs:
             if stop():
                 return

@@ -123,3 +123,28 @@ def render_sweep(doc: dict[str, Any]) -> str:
     if doc.get("report"):
         out += f"\nreport: {doc['report']}"
     return out
+
+
+def render_tune(doc: dict[str, Any]) -> str:
+    """``tdc-hil tune``: every candidate in the order run, the result and the cost."""
+    if doc.get("interrupted"):
+        c = doc["cost"]
+        return f"interrupted after {c['runs']} runs; run the same command again to resume ({doc['out']})"
+    key = {"max": "max_abs_error_rad", "mean": "mean_abs_error_rad", "rms": "rms_error_rad"}[doc["error"]]
+    rows = []
+    for c in doc["candidates"]:
+        noise = " / ".join(fmt(j["noise_ratio"], ".4f") for j in c["joints"]) if c["joints"] else "-"
+        err = " / ".join(fmt(j[key], ".6f") for j in c["joints"]) if c["joints"] else "-"
+        gains = ", ".join(f"{k}={format_value(v) if not isinstance(v, list) else v}" for k, v in c["gains"].items())
+        rows.append([c["index"], c["step"], gains, noise, err, "resumed" if c["resumed"] else "ran", c["verdict"]])
+    out = table(["#", "step", "gains", "noise", f"{doc['error']}|e| rad", "status", "verdict"], rows)
+    r, cost = doc["result"], doc["cost"]
+    out += (f"\ntuned: {', '.join(f'{k} = {v}' for k, v in doc['gains'].items())}: max|e| {fmt(r['max_abs_error_rad'])} "
+            f"rad, mean|e| {fmt(r['mean_abs_error_rad'])} rad (first candidate: max|e| "
+            f"{fmt(doc['start']['max_abs_error_rad'])} rad)"
+            f"\ncost: {cost['runs']} runs ({cost['ran']} ran, {cost['resumed']} resumed), {cost['run_seconds']:.1f} s of "
+            f"runs, {cost['wall_seconds']:.1f} s wall"
+            f"\ntuned file: {doc['tuned_file']}")
+    if doc.get("report"):
+        out += f"\nreport: {doc['report']}"
+    return out
