@@ -222,12 +222,37 @@ def cmd_tune(args: argparse.Namespace) -> int:
     settings = TuneSettings(**{k: getattr(args, k) for k in TuneSettings.__dataclass_fields__
                                if getattr(args, k, None) is not None})
     with StopFlag() as stop:
-        doc = tune(args.experiment, args.controller, settings, overrides=args.set or [], out=args.out, mode=args.mode,
+        doc = tune(args.experiment, args.controller, settings, method=args.method or (
+                   "procedure" if args.controller == "tdcivf" else "search"), overrides=args.set or [], out=args.out,
+                   mode=args.mode,
                    bus=args.bus, jobs=args.jobs, executor=args.executor, scheduler=args.scheduler, force=args.force,
                    stop_requested=stop)
     for note in doc.get("notes", []):
         print(f"tdc-hil: note: {note}", file=sys.stderr)
     print(json.dumps(doc, indent=2) if args.json else render_tune(doc))
+    if stop.signame is not None:
+        raise Interrupted(stop.signame)
+    return 0
+
+
+def cmd_study(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from tdc_hil.study.studies import Context, run_study
+
+    with StopFlag() as stop:
+        doc = run_study(args.name, Context(Path(args.out or "logs/studies").absolute(), args.jobs, args.executor,
+                                           args.scheduler, args.force, stop, list(args.set or [])))
+    for note in doc.get("notes", []):
+        print(f"tdc-hil: note: {note}", file=sys.stderr)
+    if args.json:
+        print(json.dumps(doc, indent=2, default=str))
+    elif doc.get("interrupted"):
+        print(f"study {args.name}: interrupted; run the same command again to resume ({doc['out']})")
+    else:
+        c = doc["cost"]
+        print(f"study {args.name}: {c['runs']} runs ({c['ran']} ran now, {c['run_seconds']:.1f} s of runs); "
+              f"report: {doc['report']}")
     if stop.signame is not None:
         raise Interrupted(stop.signame)
     return 0
@@ -329,6 +354,8 @@ def build_parser() -> ArgumentParser:
     t = sub.add_parser("tune", help="tune a law's gains: section 2.6 for TDCIVF, a generic search for AFC")
     t.add_argument("experiment", metavar="EXP.yaml", help="experiment file (its trajectory, target impedance, plant)")
     t.add_argument("--controller", "-c", required=True, choices=("tdcivf", "afc"))
+    t.add_argument("--method", choices=("procedure", "search"),
+                   help="procedure: section 2.6 (TDCIVF, the default); search: a generic compass search (AFC's)")
     t.add_argument("--jobs", "-j", type=int, default=1, help="candidates run at once (the next steps of a rise)")
     t.add_argument("--out", help="directory for OUT/<experiment>_tune_<law>/ (default: logs/tune)")
     t.add_argument("--mode", choices=("lockstep", "realtime"), default="lockstep")
@@ -352,6 +379,18 @@ def build_parser() -> ArgumentParser:
     t.add_argument("--error", choices=("max", "mean", "rms"), help="the error judged: max (default), mean or rms |e|")
     t.add_argument("--budget", type=int, help="afc: the search's budget of runs (30)")
     t.set_defaults(func=cmd_tune)
+
+    y = sub.add_parser("study", help="a study of the chapter's open claims, with its report: tuning, inertia, "
+                                     "tde-boundary, bus, machine")
+    y.add_argument("name", choices=("tuning", "inertia", "tde-boundary", "bus", "machine"))
+    y.add_argument("--jobs", "-j", type=int, default=1, help="cases run at once (lockstep cases)")
+    y.add_argument("--out", help="directory for the logs and OUT/study_<name>/report.md (default: logs/studies)")
+    y.add_argument("--set", action="append", metavar="KEY=VALUE", help="override a config key of every case")
+    y.add_argument("--executor", choices=("local", "dask"), default="local")
+    y.add_argument("--scheduler", metavar="ADDRESS", help="--executor dask: the scheduler, e.g. tcp://host:8786")
+    y.add_argument("--force", action="store_true", help="re-run every case, even those whose log is up to date")
+    y.add_argument("--json", action="store_true", help="print the study's document as JSON")
+    y.set_defaults(func=cmd_study)
 
     rp = sub.add_parser("report", help="the sweep report (report.md, PNG figures) from existing MCAP logs")
     rp.add_argument("log_dir", metavar="LOG_DIR", help="directory with the logs (searched recursively)")

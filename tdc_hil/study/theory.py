@@ -27,7 +27,8 @@ the continuous condition's boundary, which the plant's Euler integration moves t
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from collections.abc import Callable
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -172,3 +173,39 @@ def law_gains(exp: Experiment, controller: str) -> tuple[float, float, float]:
 def continuous_boundary(inertia: float) -> float:
     """The TDC literature's ``|1 - Mbar / I| < 1``: Mbar < 2 I."""
     return 2.0 * inertia
+
+
+def _crossing(unstable: Callable[[float], bool], grid: np.ndarray) -> float | None:
+    """The first value of an ascending ``grid`` where ``unstable`` turns true, refined by bisection
+    against the grid point before it (None: no crossing on the grid, or unstable from its start)."""
+    flags = [unstable(float(g)) for g in grid]
+    if flags[0] or not any(flags):
+        return None
+    i = flags.index(True)
+    lo, hi = float(grid[i - 1]), float(grid[i])
+    for _ in range(50):
+        mid = 0.5 * (lo + hi)
+        if unstable(mid):
+            hi = mid
+        else:
+            lo = mid
+    return lo
+
+
+def inertia_boundary(link: LinearLink, mbar: float, kp: float, kv: float, gamma: float = 0.0,
+                     command_delay: float = 0.0) -> float | None:
+    """The plant inertia below which the loop with a fixed Mbar is unstable (the inertia-error view of
+    the same boundary: TDE needs I above about Mbar / 2.2)."""
+    def unstable(i: float) -> bool:
+        return spectral_radius(replace(link, inertia=i), mbar, kp, kv, gamma, command_delay) >= 1.0
+
+    grid = np.geomspace(10.0 * mbar, mbar / 10.0, 60)          # descending inertia = rising Mbar / I
+    found = _crossing(lambda x: unstable(1.0 / x), 1.0 / grid)
+    return None if found is None else 1.0 / found
+
+
+def delay_boundary(link: LinearLink, mbar: float, kp: float, kv: float, gamma: float = 0.0,
+                   longest: float = 0.01) -> float | None:
+    """The command delay (s) at which the loop with these gains goes unstable (None: not up to ``longest``)."""
+    return _crossing(lambda d: spectral_radius(link, mbar, kp, kv, gamma, d) >= 1.0,
+                     np.linspace(0.0, longest, int(round(longest / link.period * 10)) + 1))

@@ -1,5 +1,6 @@
 """``tdc-hil tune EXPERIMENT --controller tdcivf``: the chapter's implementation procedure (section 2.6)
-carried out by the bench, and ``--controller afc``: a generic search of AFC's five gains.
+carried out by the bench, and ``--controller afc``: a generic search of AFC's five gains (``--method search`` runs the same
+search on TDCIVF's Mbar and Gamma, for comparison).
 
 Section 2.6, as the bench runs it (every candidate a full lockstep run, through the sweep's
 executors: :func:`tdc_hil.study.sweep.run_sweep`, the same logs, hashes and resuming):
@@ -448,6 +449,7 @@ def _confirm(runner: Runner, gains: Callable[[Rise], dict[str, Any]], check: Cal
 
 # --------------------------------------------------------------------------------- generic search
 AFC_PARAMETERS = ("k", "td", "ti", "eta", "alpha")
+SEARCH_PARAMETERS = {"afc": AFC_PARAMETERS, "tdcivf": ("mbar", "gamma")}
 
 
 def _to_search(name: str, value: float) -> float:
@@ -470,7 +472,18 @@ def search(runner: Runner, settings: TuneSettings, parameters: Sequence[str] = A
     if runner.joints != 1:
         raise UserError("tune: the generic search is for one joint")
     error_key = ERROR_KEYS[settings.error]
+    limit = settings.torque_limit if settings.torque_limit is not None else runner.exp.experiment.command_limit
     x = {p: _to_search(p, float(getattr(cfg, p))) for p in parameters}
+
+    def score(c: Candidate) -> float:
+        """The error, or inf past the limits step 5 has (fault, noise threshold, peak torque): the same
+        constraints as the procedure's, so that the two reach comparable gains."""
+        if c.fault or not c.joints:
+            return math.inf
+        j = c.joints[0]
+        if j["noise_ratio"] > settings.noise_threshold or j["peak_torque_nm"] >= limit * (1.0 - 1e-9):
+            return math.inf
+        return c.error(error_key)
 
     def at(point: dict[str, float], what: str) -> Candidate:
         return runner.candidate(what, {p: _from_search(p, v) for p, v in point.items()})
@@ -496,10 +509,11 @@ def search(runner: Runner, settings: TuneSettings, parameters: Sequence[str] = A
             continue
         results = runner.run([c for c, _ in trials], "search")
         history.extend(results)
-        winner = min(zip(results, (y for _, y in trials)), key=lambda r: r[0].error(error_key))
+        winner = min(zip(results, (y for _, y in trials)), key=lambda r: score(r[0]))
         for c in results:
-            c.verdict = "best so far" if c is winner[0] and c.error(error_key) < best.error(error_key) else ""
-        if winner[0].error(error_key) < best.error(error_key):
+            c.verdict = ("best so far" if c is winner[0] and score(c) < score(best) else
+                         "past the limits" if not math.isfinite(score(c)) else "")
+        if score(winner[0]) < score(best):
             best, x = winner[0], winner[1]
         else:
             step /= 2.0
@@ -546,22 +560,27 @@ def write_tuned(runner: Runner, doc: dict[str, Any]) -> Path:
     return path
 
 
-def tune(path: str, controller: str, settings: TuneSettings, *, overrides: Sequence[str] = (),
+def tune(path: str, controller: str, settings: TuneSettings, *, method: str = "procedure", overrides: Sequence[str] = (),
          out: str | None = None, mode: str = "lockstep", bus: str | None = None, jobs: int = 1,
          executor: str = "local", scheduler: str | None = None, force: bool = False,
          stop_requested: Callable[[], bool] = lambda: False, progress: bool = True,
          report: bool = True) -> dict[str, Any]:
     """``tdc-hil tune``: section 2.6 for TDCIVF, the generic search for AFC; the tuned file, the
     report and the cost."""
+    if controller not in SEARCH_PARAMETERS:
+        raise UserError(f"tune: --controller {controller}: tdcivf (section 2.6, or a search) or afc (a search)")
+    if method not in ("procedure", "search") or (method == "procedure" and controller != "tdcivf"):
+        raise UserError(f"tune: --method {method}: section 2.6's procedure is TDCIVF's; --method search for "
+                        f"{controller}")
     runner = Runner(path, overrides, out, mode, bus, controller, jobs=jobs, executor=executor, scheduler=scheduler,
-                    force=force, stop_requested=stop_requested, progress=progress)
+                    force=force, stop_requested=stop_requested, progress=progress,
+                    label="tune" if method == "procedure" else "search")
+    runner.cutoff = settings.noise_cutoff_hz
     try:
-        if controller == "tdcivf":
+        if method == "procedure":
             doc = tune_tdcivf(runner, settings)
-        elif controller == "afc":
-            doc = search(runner, settings)
         else:
-            raise UserError(f"tune: --controller {controller}: tdcivf (section 2.6) or afc (a generic search)")
+            doc = search(runner, settings, SEARCH_PARAMETERS[controller])
     except _Stopped:
         return {"interrupted": True, "out": str(runner.out_dir), "cost": runner.cost(), "notes": runner.notes}
     doc["experiment"] = runner.exp.experiment.name
