@@ -91,6 +91,11 @@ def _values(values: Sequence[float]) -> str:
     return f"sweep.values={json.dumps([float(f'{v:.6g}') for v in values])}"
 
 
+def _md(headers: Sequence[str], rows: Sequence[Sequence[str]]) -> str:
+    """A markdown table; ``|e|`` in a header escaped so that it stays one cell."""
+    return md_table([h.replace("|e|", r"\|e\|") for h in headers], rows)
+
+
 def _write(out: Path, lines: list[str], figures: Sequence[tuple[str, str, Any]]) -> dict[str, Any]:
     out.mkdir(parents=True, exist_ok=True)
     written = []
@@ -140,7 +145,7 @@ def study_inertia(ctx: Context) -> dict[str, Any]:
         vals = [_case(wide, law, v)[MAX] for v in INERTIA_VALUES]
         nominal = _case(wide, law, 1.0)[MAX]
         rows.append([law_label(law), *(fmt(v, ".6f") for v in vals), f"{max(vals) / nominal:.2f}x"])
-    table = md_table(["law", *(f"I = {v:g}" for v in INERTIA_VALUES), "worst / nominal"], rows)
+    table = _md(["law", *(f"I = {v:g}" for v in INERTIA_VALUES), "worst / nominal"], rows)
     low_rows = []
     for law in ("ifbic", "tdcivf"):
         p, f = predicted[law], found[law]
@@ -170,7 +175,7 @@ def study_inertia(ctx: Context) -> dict[str, Any]:
              "inertia at which the loop goes unstable (a run at the command clamp), against the prediction "
              "(`tdc_hil/study/theory.py`: the plant linearised, integrated as the plant integrates it; "
              "the exact zero-order hold for comparison):", "",
-             md_table(["law", "continuous Mbar/2", "discrete, exact hold", "discrete, the plant's Euler",
+             _md(["law", "continuous Mbar/2", "discrete, exact hold", "discrete, the plant's Euler",
                        "bench: last stable I", "bench: first unstable I",
                        "the Euler prediction against the bench's transition"], low_rows), ""]
     doc = {"wide": wide, "low": low, "predicted": predicted, "found": found}
@@ -261,7 +266,7 @@ def study_tde_boundary(ctx: Context) -> dict[str, Any]:
              "Predictions (`tdc_hil/study/theory.py`): the continuous condition |1 - Mbar / I| < 1; the discrete "
              "loop with an exact zero-order hold; the discrete loop with the plant integrated as the bench "
              "integrates it (semi-implicit Euler, 10 substeps per period).", "",
-             md_table(["I [kg m^2]", "delay [ms]", "law", "continuous 2I", "discrete, exact hold",
+             _md(["I [kg m^2]", "delay [ms]", "law", "continuous 2I", "discrete, exact hold",
                        "discrete, the plant's Euler", "bench: last stable Mbar", "bench: first unstable Mbar",
                        "the Euler prediction against the bench's transition"], rows), "",
              "The Euler prediction lies inside the bench's transition or within one grid step of it in every "
@@ -284,6 +289,10 @@ class BusSweep:
     xlabel: str
     title: str
     extra: tuple[str, ...] = ()
+
+    @property
+    def unit(self) -> str:
+        return "ms" if self.scale == MS else "%"
 
 
 BUS_SWEEPS = (
@@ -318,13 +327,17 @@ def study_bus(ctx: Context) -> dict[str, Any]:
                               _values(b.values), *b.extra])
         docs[b.key] = doc
         series, _ = law_series(doc["cases"], b.parameter, MAX, b.scale, clamp)
-        mean_series, _ = law_series(doc["cases"], b.parameter, MEAN, b.scale, clamp)
+        relative = [Series(s.label, s.controller, s.x, [y / _case(doc, s.controller, b.values[0])[MAX] for y in s.y],
+                           s.unstable) for s in series]
         figs.append((f"bus_{b.key}.png", b.title,
-                     parameter_figure([("max |e|", series), ("mean |e|", mean_series)], b.xlabel,
-                                      ["max |e| [rad]", "mean |e| [rad]"], f"robust_bus: {b.title}", logy=True)))
+                     parameter_figure([("max |e|", series), ("max |e| against no impairment", relative)], b.xlabel,
+                                      ["max |e| [rad]", "max |e| / max |e| at 0 [-]"], f"robust_bus: {b.title}",
+                                      [[], [Mark(1.0, "no impairment", axis="y", style=":", color="grey")]],
+                                      logy=False)))
         for law in LAWS:
             first, last = _case(doc, law, b.values[0]), _case(doc, law, b.values[-1])
-            summary.append([b.key, law_label(law), fmt(first[MAX]), f"{b.values[-1] * b.scale:g}", fmt(last[MAX]),
+            summary.append([b.key.replace("_", " "), law_label(law), fmt(first[MAX]),
+                            f"{b.values[-1] * b.scale:g} {b.unit}", fmt(last[MAX]),
                             f"{100 * (last[MAX] / first[MAX] - 1):+.1f} %", fmt(last[MEAN])])
     # the tuned gains (tuned at no delay) against delay, with theory's delay margin
     tuned = ctx.sweep(BUS, ["experiment.name=robust_bus_tuned_delay", *TUNED, "sweep.controllers=[ifbic, tdcivf]",
@@ -364,7 +377,7 @@ def study_bus(ctx: Context) -> dict[str, Any]:
              "reply that arrives after a tick's instant is the next tick's sample (reply delays act in whole "
              "periods); a late reply is the newest sample (`runtime.late_replies: use`). The laws keep their "
              "L = 1 ms whatever the loop's true delay. Max |e| at no impairment and at the sweep's largest value:",
-             "", md_table(["impairment", "law", "max |e| at 0 [rad]", "largest", "max |e| there [rad]", "change",
+             "", _md(["impairment", "law", "max |e| at 0 [rad]", "largest", "max |e| there [rad]", "change",
                            "mean |e| there [rad]"], summary), "",
              "What happens when the law's L is not the loop's true delay: the TDE pairs tau(t - L) with an "
              "acceleration that the torque of t - L - delay produced, and its stability bound on Mbar shrinks "
@@ -372,7 +385,7 @@ def study_bus(ctx: Context) -> dict[str, Any]:
              "(Mbar = 0.1) have a wide margin; the tuned ones (Mbar = 0.64, Gamma = 160, tuned at no delay by "
              "`tdc-hil tune`) trade it for accuracy. The delay at which each goes unstable, predicted "
              "(`theory.delay_boundary`) and on the bench (a run at the command clamp):", "",
-             md_table(["law", "gains", "Mbar", "Gamma", "predicted delay margin [ms]", "bench: last stable [ms]",
+             _md(["law", "gains", "Mbar", "Gamma", "predicted delay margin [ms]", "bench: last stable [ms]",
                        "bench: first unstable [ms]"], margins), ""]
     out = {"sweeps": docs, "tuned": tuned, "margins": margins, "summary": summary}
     out.update(_write(ctx.out / "study_bus", lines, figs))
@@ -431,7 +444,7 @@ def study_machine(ctx: Context, repeats: int = 3) -> dict[str, Any]:
              "how late each tick started. The uniform-jitter equivalent J = 2 x mean lateness (a command late by "
              "U[0, J] has that mean) places each run on the lockstep jitter curve (`tdc-hil study bus`'s jitter "
              "sweep); the last columns say what the machine's timing cost against the lockstep run.", "",
-             md_table(["law", "seed", "realtime max |e| [rad]", "lateness p50 [us]", "p99 [us]", "max [us]",
+             _md(["law", "seed", "realtime max |e| [rad]", "lateness p50 [us]", "p99 [us]", "max [us]",
                        "ticks > 1 ms late [%]", "uniform equivalent J [us]", "jitter curve at J [rad]",
                        "lockstep max |e| [rad]", "realtime vs lockstep", "fault"], rows), ""]
     out = {"realtime": rt, "jitter": jitter, "budget": budget}
@@ -459,8 +472,8 @@ PLANAR = EXPERIMENTS / "planar2_joints.yaml"
 
 def study_tuning(ctx: Context) -> dict[str, Any]:
     """Section 2.6 for TDCIVF against the hand gains, and the generic search with the same budget."""
-    from tdc_hil.study.tune import TuneSettings, best_so_far, tune
-    from tdc_hil.study.tune_report import cost_figure
+    from tdc_hil.study.tune import TuneSettings, tune
+    from tdc_hil.study.tune_report import best_so_far, cost_figure
 
     common = {"out": str(ctx.out / "tune"), "jobs": ctx.jobs, "executor": ctx.executor, "scheduler": ctx.scheduler,
               "force": ctx.force, "stop_requested": ctx.stop_requested, "overrides": ctx.overrides}
@@ -506,9 +519,9 @@ def study_tuning(ctx: Context) -> dict[str, Any]:
              f"and AFC's five gains (K, T_D, T_I, eta, alpha) by a generic compass search from the hand gains with "
              f"the same budget of runs ({budget}) and the same limits (noise ratio, torque clamp); TDCIVF's two by "
              "the same search, for comparison:", "",
-             md_table(["law", "gains from", "runs", "max |e| [rad]", "mean |e| [rad]", "gains"], rows), "",
+             _md(["law", "gains from", "runs", "max |e| [rad]", "mean |e| [rad]", "gains"], rows), "",
              "Error reached against runs spent (the best max |e| [rad] after n runs):", "",
-             md_table(["procedure", *(f"n = {n}" for n in checkpoints)], spent), "",
+             _md(["procedure", *(f"n = {n}" for n in checkpoints)], spent), "",
              f"Per joint on the 2-DOF arm (`planar2_joints.yaml`): Mbar = {planar['mbar']}, Gamma = {planar['gamma']} "
              f"in {planar['cost']['runs']} runs: max |e| {fmt(pr['max_abs_error_rad'])} rad (the file's gains, "
              "Mbar = [0.1, 0.01], Gamma = 50: see `tdc-hil run -e configs/experiments/planar2_joints.yaml`).", "",

@@ -524,17 +524,6 @@ def search(runner: Runner, settings: TuneSettings, parameters: Sequence[str] = A
 
 
 # ------------------------------------------------------------------------------------- output
-def best_so_far(candidates: Sequence[dict[str, Any]], key: str) -> list[float]:
-    """The error reached after each run (in the order run), the best of those so far."""
-    out, best = [], math.inf
-    for c in sorted(candidates, key=lambda c: c["index"]):
-        v = c.get(key)
-        if v is not None and not c.get("fault"):
-            best = min(best, float(v))
-        out.append(best)
-    return out
-
-
 def write_tuned(runner: Runner, doc: dict[str, Any]) -> Path:
     """The tuned gains as an experiment file: the input file with the law's gains replaced (and the
     target impedance critically damped), loadable by ``tdc-hil run -e``."""

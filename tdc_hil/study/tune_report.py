@@ -7,6 +7,7 @@ against Gamma with the chosen Gamma, and the error reached against the runs spen
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -30,6 +31,17 @@ def _gain(c: dict[str, Any], key: str, j: int) -> float:
 
 def _joints(doc: dict[str, Any]) -> int:
     return len(doc["result"]["joints"]) or 1
+
+
+def best_so_far(candidates: Sequence[dict[str, Any]], key: str) -> list[float]:
+    """The error reached after each run (in the order run), the best of those so far."""
+    out, best = [], math.inf
+    for c in sorted(candidates, key=lambda c: c["index"]):
+        v = c.get(key)
+        if v is not None and not c.get("fault"):
+            best = min(best, float(v))
+        out.append(best)
+    return out
 
 
 def step4_figure(doc: dict[str, Any]) -> Figure:
@@ -98,8 +110,6 @@ def cost_figure(docs: Sequence[dict[str, Any]], key: str, title: str,
                 references: Sequence[tuple[str, float]] = ()) -> Figure:
     """The error reached (best so far) against the runs spent, one line per procedure; hand gains as
     horizontal lines."""
-    from tdc_hil.study.tune import best_so_far
-
     fig = Figure(figsize=(8.0, 4.5), layout="constrained")
     ax = fig.add_subplot()
     for i, d in enumerate(docs):
