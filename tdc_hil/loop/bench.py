@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
+import math
 import os
 import signal
 import subprocess
@@ -88,6 +89,11 @@ def embedded_drive(exp: Experiment, mode: Mode, clock: Clock,
     ctl = open_embedded(channel)
     drv = open_embedded(channel)
     node = DriveNode(drive_file_for(exp), drv.send, clock.now, mode)
+    if mode == "lockstep" and not threaded:
+        # serviced by the controller, in its process: the controller cannot go away while the drive
+        # runs, so a wall-clock watchdog could only trip on a host stall, and a lockstep run must not
+        # depend on wall time (the impaired link's periods keep a simulated one: DriveNode.cycle)
+        node.watchdog_timeout = math.inf
     loop = DriveLoop(drv, node)
     pump: Callable[[], None] | None = None
     thread = None

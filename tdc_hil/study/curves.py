@@ -69,7 +69,7 @@ def parameter_figure(panels: Sequence[tuple[str, Sequence[Series]]], xlabel: str
                 bad = np.asarray(s.unstable)[order]
                 if bad.any():
                     ax.plot(x[bad], y[bad], linestyle="none", marker="x", markersize=9, color="red",
-                            label="unstable (at the command clamp)" if not crossed else None)
+                            label="unstable" if not crossed else None)
                     crossed = True
         for m in marks[k] if k < len(marks) else ():
             if m.axis == "x":
@@ -88,8 +88,19 @@ def parameter_figure(panels: Sequence[tuple[str, Sequence[Series]]], xlabel: str
     return fig
 
 
+def unstable(case: dict[str, Any], clamp: float | None, noise: float | None = None) -> bool:
+    """A run that went unstable: a fault, a command at the clamp, or (``noise``) a torque noise ratio
+    above it (a loop whose oscillation a nonlinearity other than the clamp bounds: friction)."""
+    if case.get("fault"):
+        return True
+    if clamp is not None and (case.get("peak_torque_nm") or 0.0) >= clamp * (1.0 - 1e-9):
+        return True
+    return noise is not None and (case.get("torque_noise_ratio") or 0.0) > noise
+
+
 def law_series(cases: Sequence[dict[str, Any]], parameter: str, key: str, scale: float = 1.0,
-               clamp: float | None = None, label_suffix: str = "") -> tuple[list[Series], list[tuple[str, float]]]:
+               clamp: float | None = None, label_suffix: str = "",
+               noise: float | None = None) -> tuple[list[Series], list[tuple[str, float]]]:
     """Sweep cases (``--json`` entries) as one series per law, and the reference cases as (label, y)."""
     series: dict[str, Series] = {}
     refs = []
@@ -104,6 +115,5 @@ def law_series(cases: Sequence[dict[str, Any]], parameter: str, key: str, scale:
                                                       [], []))
         s.x.append(float(c["params"][parameter]) * scale)
         s.y.append(float(value))
-        s.unstable.append(bool(c.get("fault")) or (clamp is not None and (c.get("peak_torque_nm") or 0.0)
-                                                  >= clamp * (1.0 - 1e-9)))
+        s.unstable.append(unstable(c, clamp, noise))
     return list(series.values()), refs

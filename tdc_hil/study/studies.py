@@ -34,7 +34,7 @@ from tdc_hil.config.files import load_experiment
 from tdc_hil.errors import UserError
 from tdc_hil.logs.reader import read_log
 from tdc_hil.study import theory
-from tdc_hil.study.curves import Mark, Series, law_color, law_series, parameter_figure
+from tdc_hil.study.curves import Mark, Series, law_color, law_series, parameter_figure, unstable
 from tdc_hil.study.figures import save
 from tdc_hil.study.naming import law_label
 from tdc_hil.study.report import md_table
@@ -122,6 +122,8 @@ def _case(doc: dict[str, Any], controller: str, value: float | None = None) -> d
 # ---------------------------------------------------------------------------------- inertia
 INERTIA_VALUES = (0.25, 0.354, 0.5, 0.707, 1.0, 1.414, 2.0, 2.828, 4.0)
 INERTIA_LOW = (0.02, 0.025, 0.03, 0.035, 0.04, 0.045, 0.05, 0.06, 0.08)
+LIMIT_CYCLE = 0.5
+"""The torque noise ratio above which a light link's TDE loop is in its friction-bounded limit cycle."""
 
 
 def study_inertia(ctx: Context) -> dict[str, Any]:
@@ -139,7 +141,7 @@ def study_inertia(ctx: Context) -> dict[str, Any]:
         predicted[law] = {"continuous": mbar / 2.0, "discrete": theory.inertia_boundary(link, mbar, kp, kv, gamma),
                           "exact_hold": theory.inertia_boundary(replace(link, integrator="exact"), mbar, kp, kv,
                                                                 gamma)}
-    found = {law: _first_unstable(low, law, clamp, descending=True) for law in ("ifbic", "tdcivf")}
+    found = {law: _first_unstable(low, law, clamp, True, LIMIT_CYCLE) for law in ("ifbic", "tdcivf")}
     rows = []
     for law in LAWS:
         vals = [_case(wide, law, v)[MAX] for v in INERTIA_VALUES]
@@ -153,7 +155,7 @@ def study_inertia(ctx: Context) -> dict[str, Any]:
                          fmt(f[0]), fmt(f[1]), _agreement(f, p["discrete"], _grid_step(low, law, f))])
     series, _ = law_series(wide["cases"], "plant.inertia", MAX, clamp=clamp)
     mean_series, _ = law_series(wide["cases"], "plant.inertia", MEAN, clamp=clamp)
-    low_series, _ = law_series(low["cases"], "plant.inertia", MAX, clamp=clamp)
+    low_series, _ = law_series(low["cases"], "plant.inertia", "torque_noise_ratio", clamp=clamp, noise=LIMIT_CYCLE)
     marks = [[Mark(1.0, "the gains' plant (I = 1)", style=":", color="grey")]] * 2
     low_marks = [[Mark(float(predicted[law]["discrete"] or math.nan), f"predicted bound, {law_label(law)}", style="--",
                        color=law_color(law)) for law in ("ifbic", "tdcivf")]
@@ -163,33 +165,38 @@ def study_inertia(ctx: Context) -> dict[str, Any]:
                               ["max |e| [rad]", "mean |e| [rad]"], "robust_inertia: gains fixed, inertia 0.25x-4x",
                               marks, logy=True, logx=True)),
             ("inertia_low.png", "IFBIC and TDCIVF below the TDE bound",
-             parameter_figure([("max |e| (x: at the command clamp)", low_series)], r"plant inertia $I$ [kg m$^2$]",
-                              ["max |e| [rad]"], r"TDE at $\bar M$ = 0.1 on lighter and lighter links", low_marks,
-                              logy=True))]
+             parameter_figure([("torque noise ratio (x: unstable)", low_series)], r"plant inertia $I$ [kg m$^2$]",
+                              ["torque noise ratio (RMS > 100 Hz / below) [-]"],
+                              r"TDE at $\bar M$ = 0.1 on lighter and lighter links", low_marks, logy=True))]
     lines = ["# Study: inertia error", "",
              "The section 4 arm and trajectory (`configs/experiments/robust_inertia.yaml`), every law with the "
              "chapter's gains fixed, the plant's inertia I from 0.25 to 4 kg m^2 (the gains were chosen for "
              "I = 1). Max |e| [rad]:", "", table, "",
              "TDE's condition (continuous-time approximation) is |1 - Mbar / I| < 1: with Mbar = 0.1 it fails only "
              "for I < Mbar / 2 = 0.05, far below 0.25x. Below it (`robust_inertia_low`: I from 0.02 to 0.08), the "
-             "inertia at which the loop goes unstable (a run at the command clamp), against the prediction "
-             "(`tdc_hil/study/theory.py`: the plant linearised, integrated as the plant integrates it; "
-             "the exact zero-order hold for comparison):", "",
+             "inertia at which the loop goes unstable, against the prediction. On so light a link the unstable "
+             "loop does not reach the clamp: Coulomb friction (20 Nm on 0.04 kg m^2) bounds its oscillation in "
+             "a limit cycle (peak torques of about 70 Nm). It shows in the torque instead: unstable here is a "
+             f"noise ratio above {LIMIT_CYCLE:g}, ten times the quiet runs' 0.02-0.08. The prediction "
+             "(`tdc_hil/study/theory.py`): the plant linearised, integrated as the plant integrates it; "
+             "the exact zero-order hold for comparison:", "",
              _md(["law", "continuous Mbar/2", "discrete, exact hold", "discrete, the plant's Euler",
-                       "bench: last stable I", "bench: first unstable I",
-                       "the Euler prediction against the bench's transition"], low_rows), ""]
+                  "bench: last stable I", "bench: first unstable I",
+                  "the Euler prediction against the bench's transition"], low_rows), "",
+             "IFBIC's max |e| is not smooth in I (0.0075 rad at 0.25, 0.0089 at 2): its worst error comes from a "
+             "velocity reversal where the link sticks or not, and a change of inertia moves that by a tick; its "
+             "mean |e| is smooth (the figure's right panel).", ""]
     doc = {"wide": wide, "low": low, "predicted": predicted, "found": found}
     doc.update(_write(ctx.out / "study_inertia", lines, figs))
     return doc
 
 
-def _first_unstable(doc: dict[str, Any], law: str, clamp: float,
-                    descending: bool = False) -> tuple[float | None, float | None]:
+def _first_unstable(doc: dict[str, Any], law: str, clamp: float, descending: bool = False,
+                    noise: float | None = None) -> tuple[float | None, float | None]:
     """(the last stable value, the first unstable one) of a law's cases, walking the swept values up (or
-    down): unstable = a fault or a command at the clamp."""
-    pts = sorted(((float(c["params"][doc["parameter"]]), bool(c.get("fault")) or (c.get("peak_torque_nm") or 0.0)
-                   >= clamp * (1.0 - 1e-9)) for c in doc["cases"] if c["controller"] == law and c["params"]),
-                 reverse=descending)
+    down): unstable = a fault, a command at the clamp (or a noise ratio above ``noise``)."""
+    pts = sorted(((float(c["params"][doc["parameter"]]), unstable(c, clamp, noise))
+                  for c in doc["cases"] if c["controller"] == law and c["params"]), reverse=descending)
     last = None
     for value, bad in pts:
         if bad:
