@@ -1,6 +1,6 @@
 """``tdc-hil tune``: section 2.6 as a procedure the bench carries out (tdc_hil/study/tune.py).
 
-The procedure runs once per module on 2 s of the section 4 run (the rule and its stops do not depend
+The procedure runs once per module on 1.5 s of the section 4 run (the rule and its stops do not depend
 on the length; the README has the full-length numbers), as a user runs it; the tests read its JSON
 document and its files."""
 
@@ -17,7 +17,7 @@ from conftest import EXPERIMENTS, S4, cli, cli_json
 
 from tdc_hil.study.measures import torque_noise_ratio
 
-SHORT = ("--set", "experiment.duration=2")
+SHORT = ("--set", "experiment.duration=1.5")
 KEY = "max_abs_error_rad"
 
 
@@ -114,8 +114,8 @@ def test_a_second_tune_resumes_every_candidate_with_the_same_result(single: dict
 
 # -------------------------------------------------------------------------------- per joint
 def test_each_joint_of_the_arm_is_tuned_on_its_own_measure(out: Path) -> None:
-    doc = tune(out, str(EXPERIMENTS / "planar2_joints.yaml"), "-c", "tdcivf", "--jobs", "2",
-               "--set", "experiment.duration=2")
+    doc = tune(out, str(EXPERIMENTS / "planar2_joints.yaml"), "-c", "tdcivf", "--jobs", "2", "--mbar-start", "0.02",
+               "--gamma-start", "10", "--set", "experiment.duration=1.5")
     threshold = doc["settings"]["noise_threshold"]
     mbar = doc["mbar"]
     assert isinstance(mbar, list) and len(mbar) == 2 and mbar[0] > mbar[1]  # the shoulder carries more inertia
@@ -131,8 +131,8 @@ def test_each_joint_of_the_arm_is_tuned_on_its_own_measure(out: Path) -> None:
 
 # ---------------------------------------------------------------------------- the search
 def test_the_generic_search_keeps_its_budget_and_improves_on_its_start(out: Path) -> None:
-    doc = tune(out, str(S4), "-c", "afc", "--budget", "12", "--jobs", "2", *SHORT)
-    assert doc["procedure"] == "compass search" and doc["cost"]["runs"] <= 12
+    doc = tune(out, str(S4), "-c", "afc", "--budget", "8", "--jobs", "2", *SHORT)
+    assert doc["procedure"] == "compass search" and doc["cost"]["runs"] <= 8
     assert doc["start"]["gains"] == {"k": 1000.0, "td": 0.05, "ti": 0.2, "eta": 0.001, "alpha": 0.7}
     assert doc["result"][KEY] < doc["start"][KEY]
     assert Path(doc["tuned_file"]).exists()

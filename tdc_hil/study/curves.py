@@ -52,8 +52,9 @@ class Mark:
 
 def parameter_figure(panels: Sequence[tuple[str, Sequence[Series]]], xlabel: str, ylabels: Sequence[str],
                      title: str, marks: Sequence[Sequence[Mark]] = (), logy: bool = False,
-                     logx: bool = False) -> Figure:
-    """One panel per (panel title, series); unstable points drawn as red crosses."""
+                     logx: bool = False, symlogx: float | None = None) -> Figure:
+    """One panel per (panel title, series); unstable points drawn as red crosses. ``symlogx``: a
+    symmetric log x axis, linear below that value (for a sweep that starts at 0)."""
     fig = Figure(figsize=(5.2 * len(panels), 4.3), layout="constrained")
     axes = np.atleast_1d(fig.subplots(1, len(panels), squeeze=False)[0])
     for k, (ax, (name, series)) in enumerate(zip(axes, panels)):
@@ -78,8 +79,14 @@ def parameter_figure(panels: Sequence[tuple[str, Sequence[Series]]], xlabel: str
                 ax.axhline(m.value, color=m.color, linestyle=m.style, linewidth=1.0, label=m.label)
         if logy:
             ax.set_yscale("log")
+        if symlogx is not None:
+            ax.set_xscale("symlog", linthresh=symlogx)
+            ax.set_xlim(left=0.0)
         if logx:
             ax.set_xscale("log")
+            ticks = sorted({float(v) for sr in series for v in sr.x})
+            ax.set_xticks(ticks, [f"{v:g}" for v in ticks])
+            ax.set_xticks([], minor=True)
         ax.set_xlabel(xlabel)
         ax.set_ylabel(ylabels[k] if k < len(ylabels) else ylabels[-1])
         ax.set_title(name, fontsize="medium")

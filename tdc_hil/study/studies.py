@@ -182,10 +182,7 @@ def study_inertia(ctx: Context) -> dict[str, Any]:
              "the exact zero-order hold for comparison:", "",
              _md(["law", "continuous Mbar/2", "discrete, exact hold", "discrete, the plant's Euler",
                   "bench: last stable I", "bench: first unstable I",
-                  "the Euler prediction against the bench's transition"], low_rows), "",
-             "IFBIC's max |e| is not smooth in I (0.0075 rad at 0.25, 0.0089 at 2): its worst error comes from a "
-             "velocity reversal where the link sticks or not, and a change of inertia moves that by a tick; its "
-             "mean |e| is smooth (the figure's right panel).", ""]
+                  "the Euler prediction against the bench's transition"], low_rows), ""]
     doc = {"wide": wide, "low": low, "predicted": predicted, "found": found}
     doc.update(_write(ctx.out / "study_inertia", lines, figs))
     return doc
@@ -429,7 +426,8 @@ def study_machine(ctx: Context, repeats: int = 3) -> dict[str, Any]:
                          fmt(timing.get("lateness_max_us"), ".0f"), fmt(timing.get("late_over_1ms_pct"), ".2f"),
                          fmt(None if j_eq is None else j_eq * 1e6, ".1f"),
                          fmt(on_curve) + (" (beyond the curve)" if beyond else ""), fmt(lock),
-                         f"{100 * (c[MAX] / lock - 1):+.1f} %" if c.get(MAX) else "-", c.get("fault") or ""])
+                         f"{100 * (c[MAX] / lock - 1):+.1f} %" if c.get(MAX) else "-",
+                         f"{100 * max(0.0, 1 - lock / c[MAX]):.0f} %" if c.get(MAX) else "-", c.get("fault") or ""])
             budget.append({"controller": law, "seed": c["params"].get("experiment.seed"), "realtime": c.get(MAX),
                            "lockstep": lock, "jitter_curve_at_machine": on_curve, **timing})
     series, _ = law_series([c for c in jitter["cases"] if c["controller"] in MACHINE_LAWS], jitter["parameter"], MAX, 1e6)
@@ -438,12 +436,12 @@ def study_machine(ctx: Context, repeats: int = 3) -> dict[str, Any]:
               if b.get("uniform_equivalent_s") is not None and b["uniform_equivalent_s"] <= BUS_SWEEPS[2].values[-1]]]
     rt_series = [Series(f"{law_label(law)}, realtime runs", law,
                         [b["uniform_equivalent_s"] * 1e6 for b in budget if b["controller"] == law and b.get("realtime")],
-                        [b["realtime"] for b in budget if b["controller"] == law and b.get("realtime")])
+                        [b["realtime"] for b in budget if b["controller"] == law and b.get("realtime")], style="none")
                  for law in MACHINE_LAWS]
     figs = [("machine.png", "the lockstep jitter curves and the realtime runs at the machine's own jitter",
              parameter_figure([("max |e|", series + [s for s in rt_series if s.x])],
                               "command jitter, uniform on [0, J] [us]", ["max |e| [rad]"],
-                              "the machine's timing against the jitter curve", marks, logy=True))]
+                              "the machine's timing against the jitter curve", marks, logy=True, symlogx=250.0))]
     lines = ["# Study: the machine's own timing", "",
              f"{repeats} realtime runs of each of PID, AFC and TDCIVF on the embedded bench (drive in a thread, "
              "1 kHz, absolute deadlines; the drive integrates the wall time between commands), with the drive's "
@@ -453,7 +451,13 @@ def study_machine(ctx: Context, repeats: int = 3) -> dict[str, Any]:
              "sweep); the last columns say what the machine's timing cost against the lockstep run.", "",
              _md(["law", "seed", "realtime max |e| [rad]", "lateness p50 [us]", "p99 [us]", "max [us]",
                        "ticks > 1 ms late [%]", "uniform equivalent J [us]", "jitter curve at J [rad]",
-                       "lockstep max |e| [rad]", "realtime vs lockstep", "fault"], rows), ""]
+                       "lockstep max |e| [rad]", "realtime vs lockstep", "the machine's share of the error", "fault"],
+                      rows), "",
+             "The machine's share of the error is 1 - lockstep / realtime: what of the realtime run's max |e| "
+             "the lockstep run (the same law, plant and trajectory, perfect timing) does not have. The lockstep "
+             "jitter curve (uniform jitter up to 2 ms: +1 to +7 % for every law) covers a machine that meets "
+             "its deadlines to within a couple of milliseconds; a run whose J lies beyond it had stalls of "
+             "tens of milliseconds (the p99 and max columns), which the curve does not reach.", ""]
     out = {"realtime": rt, "jitter": jitter, "budget": budget}
     out.update(_write(ctx.out / "study_machine", lines, figs))
     return out
@@ -514,7 +518,7 @@ def study_tuning(ctx: Context) -> dict[str, Any]:
     checkpoints = sorted({1, 4, 8, 12, budget} | {n for n in (16, 20) if n <= budget})
     spent = []
     for d, what in ((procedure, "TDCIVF, section 2.6"), (tdc_search, "TDCIVF, search"), (afc, "AFC, search")):
-        curve = best_so_far(d["candidates"], MAX)
+        curve = best_so_far(d, MAX)
         spent.append([what, *(fmt(curve[n - 1]) if n <= len(curve) else "-" for n in checkpoints)])
     refs = [(f"{law_label(k)}, hand gains", hand_err[k][MAX]) for k in ("afc", "tdcivf")]
     figs = [("tuning_cost.png", "error reached against runs spent",
@@ -527,7 +531,8 @@ def study_tuning(ctx: Context) -> dict[str, Any]:
              f"the same budget of runs ({budget}) and the same limits (noise ratio, torque clamp); TDCIVF's two by "
              "the same search, for comparison:", "",
              _md(["law", "gains from", "runs", "max |e| [rad]", "mean |e| [rad]", "gains"], rows), "",
-             "Error reached against runs spent (the best max |e| [rad] after n runs):", "",
+             "Error reached against runs spent (the best max |e| [rad] after n runs, of the runs that kept the "
+             "limits):", "",
              _md(["procedure", *(f"n = {n}" for n in checkpoints)], spent), "",
              f"Per joint on the 2-DOF arm (`planar2_joints.yaml`): Mbar = {planar['mbar']}, Gamma = {planar['gamma']} "
              f"in {planar['cost']['runs']} runs: max |e| {fmt(pr['max_abs_error_rad'])} rad (the file's gains, "

@@ -518,7 +518,7 @@ def search(runner: Runner, settings: TuneSettings, parameters: Sequence[str] = A
         else:
             step /= 2.0
     return {"controller": runner.controller, "procedure": "compass search", "settings": settings.__dict__,
-            "error": settings.error, "parameters": list(parameters), "gains": _plain(best.gains),
+            "error": settings.error, "torque_limit_nm": limit, "parameters": list(parameters), "gains": _plain(best.gains),
             "result": best.as_json(), "start": history[0].as_json(),
             "candidates": [c.as_json() for c in runner.ran]}
 

@@ -33,12 +33,18 @@ def _joints(doc: dict[str, Any]) -> int:
     return len(doc["result"]["joints"]) or 1
 
 
-def best_so_far(candidates: Sequence[dict[str, Any]], key: str) -> list[float]:
-    """The error reached after each run (in the order run), the best of those so far."""
+def best_so_far(doc: dict[str, Any], key: str) -> list[float]:
+    """The error reached after each run of a procedure (in the order run): the best of the runs so far
+    that kept its limits (no fault, every joint's noise ratio at most the threshold, its peak torque
+    below the torque limit: a run ahead of a stop that broke them reached nothing)."""
+    threshold = doc["settings"]["noise_threshold"]
+    limit = doc["torque_limit_nm"]
     out, best = [], math.inf
-    for c in sorted(candidates, key=lambda c: c["index"]):
+    for c in sorted(doc["candidates"], key=lambda c: c["index"]):
         v = c.get(key)
-        if v is not None and not c.get("fault"):
+        feasible = not c.get("fault") and bool(c["joints"]) and all(
+            j["noise_ratio"] <= threshold and j["peak_torque_nm"] < limit * (1.0 - 1e-9) for j in c["joints"])
+        if v is not None and feasible:
             best = min(best, float(v))
         out.append(best)
     return out
@@ -113,7 +119,7 @@ def cost_figure(docs: Sequence[dict[str, Any]], key: str, title: str,
     fig = Figure(figsize=(8.0, 4.5), layout="constrained")
     ax = fig.add_subplot()
     for i, d in enumerate(docs):
-        y = best_so_far(d["candidates"], key)
+        y = best_so_far(d, key)
         ax.step(np.arange(1, len(y) + 1), y, where="post", color=f"C{i}", marker=MARKERS[i % 4], markersize=3,
                 label=f"{law_label(d['controller'])}: {d['procedure']}")
     for i, (label, value) in enumerate(references):
