@@ -129,3 +129,7 @@ def test_a_sweep_of_a_gain_some_laws_lack_runs_them_once_as_a_reference(tmp_path
     ref_line = next(ln for ln in fig.get_axes()[0].get_lines() if ln.get_label() == "PID (reference)")
     assert set(ref_line.get_ydata()) == {doc["cases"][0]["max_abs_error_rad"]}   # horizontal, at PID's error
     assert "| `pid_reference` | PID | reference |" in Path(doc["report"]).read_text()
+    table = cli("sweep", str(path), "--out", str(tmp_path / "out"), "--set", "experiment.duration=1")  # resumed
+    assert table.returncode == 0, table.stderr
+    row = next(line for line in table.stdout.splitlines() if line.startswith("pid_reference"))
+    assert row.split()[:3] == ["pid_reference", "pid", "reference"]

@@ -113,7 +113,7 @@ def render_sweep(doc: dict[str, Any]) -> str:
     rows = []
     for c in doc["cases"]:
         status = case_status(c.get("fault"), c["resumed"])
-        shown = [format_value(v) or json.dumps(v) for v in c["params"].values()]
+        shown = [format_value(v) or json.dumps(v) for v in c["params"].values()] or (["reference"] if param else [])
         e = TrackingError.from_json(c)
         rows.append([c["name"], c["controller"], *shown, f"{fmt(e.max, '.6f')} {e.unit}",
                      f"{fmt(e.mean, '.6f')} {e.unit}", f"{fmt(e.rms, '.6f')} {e.unit}", fmt(c["rms_torque_nm"], ".3f"),

@@ -291,7 +291,6 @@ def tune_tdcivf(runner: Runner, settings: TuneSettings) -> dict[str, Any]:
     cfg = runner.exp.controller(runner.controller)
     if not hasattr(cfg, "gamma") or not hasattr(cfg, "mbar"):
         raise UserError(f"tune: --controller {runner.controller} is not TDCIVF (section 2.6 tunes Mbar and Gamma)")
-    runner.cutoff = settings.noise_cutoff_hz
     damping, impedance_text = critically_damped(cfg, n)
     error_key = ERROR_KEYS[settings.error]
     limit = settings.torque_limit if settings.torque_limit is not None else runner.exp.experiment.command_limit
