@@ -72,7 +72,7 @@ class ReplyTracker:
     def expect(self, seq: int) -> None:
         """A command with ``seq`` went out: its replies are the awaited ones from now on."""
         if self.use_late:  # the sample the last tick used
-            if self.complete:
+            if self.reply.positions is not None:
                 self._used_seq = self._want_seq
             elif self._late_reply is not None:
                 self._used_seq = self._late_seq
@@ -87,8 +87,8 @@ class ReplyTracker:
     @property
     def sample(self) -> Reply:
         """The tick's measurement: the awaited reply, or (``use_late``) the newest late one instead
-        when the awaited one is not complete."""
-        if self._late_reply is not None and not self.complete:
+        when the awaited one's encoders did not all come."""
+        if self._late_reply is not None and self.reply.positions is None:
             return self._late_reply
         return self.reply
 
