@@ -34,6 +34,7 @@ in log space (alpha through 1 - alpha), with a budget of runs.
 
 from __future__ import annotations
 
+import io
 import math
 import time
 from collections.abc import Callable, Sequence
@@ -194,9 +195,9 @@ class Runner:
         if todo:
             plan = plan_cases(self.path, self.exp.experiment.name, self.exp.experiment.description,
                               [c.case for c in todo], self.out_dir, self.mode, self.bus)
-            prog = Progress(len(todo), f"{self.exp.experiment.name} {what}") if self.progress else _Quiet()
+            prog = Progress(len(todo), f"{self.exp.experiment.name} {what}", None if self.progress else io.StringIO())
             doc = run_sweep(plan, jobs=self.jobs, executor=self.executor, scheduler=self.scheduler, force=self.force,
-                            stop_requested=self.stop_requested, progress=prog, report=False)  # type: ignore[arg-type]
+                            stop_requested=self.stop_requested, progress=prog, report=False)
             self.notes.extend(doc["notes"])
             entries = {e["name"]: e for e in doc["cases"]}
             if doc["not_run"]:
@@ -219,14 +220,6 @@ class Runner:
         return {"runs": len(self.ran), "ran": len(ran), "resumed": len(self.ran) - len(ran),
                 "run_seconds": round(sum(c.elapsed_s for c in ran), 3),
                 "wall_seconds": round(time.perf_counter() - self.started, 3)}
-
-
-class _Quiet:
-    def case_done(self, name: str, status: str, detail: str = "") -> None:
-        pass
-
-    def close(self) -> None:
-        pass
 
 
 class _Stopped(Exception):
