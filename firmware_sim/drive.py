@@ -159,6 +159,7 @@ class DriveNode:
         self._poll_at = self.started
         self._order = 0
         self.periods = 0               # lockstep: simulated periods run (the lockstep clock)
+        self.idle_heartbeats = True    # heartbeats on the wall clock while no command comes
         self._cycle: _Cycle | None = None
         self._silent_periods = 0
 
@@ -328,7 +329,20 @@ class DriveNode:
         self.periods += 1
         if self.periods % self.commands_per_heartbeat == 0:
             self.heartbeat()
-        self.next_heartbeat = now + self.cfg.drive.heartbeat_interval
+        self.next_heartbeat = now + self.cfg.drive.heartbeat_interval if self.idle_heartbeats else math.inf
+
+    def simulated_time_only(self) -> None:
+        """Lockstep, serviced by the controller in its own process: no timer on the wall clock. The
+        controller cannot go away while such a drive runs, so its watchdog and its idle heartbeat
+        could only fire on a host stall (a stall of 0.1 s added a heartbeat to the run's frames, one
+        of 0.5 s faulted the drive), and a lockstep run must not depend on wall time; it sends one
+        heartbeat now and then one every heartbeat_interval of simulated time. (The impaired link's
+        periods keep a watchdog in simulated time: :meth:`cycle`.)"""
+        self.watchdog_timeout = math.inf
+        self.idle_heartbeats = False
+        self.next_heartbeat = math.inf
+        self._poll_at = math.inf
+        self.heartbeat()
 
     def cycle(self, arrivals: Sequence[tuple[float, int, bytes]]) -> None:
         """One control period in lockstep with the link impaired (:mod:`tdc_hil.wire.impairment`).

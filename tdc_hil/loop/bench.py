@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
-import math
 import os
 import signal
 import subprocess
@@ -89,18 +88,16 @@ def embedded_drive(exp: Experiment, mode: Mode, clock: Clock,
     ctl = open_embedded(channel)
     drv = open_embedded(channel)
     node = DriveNode(drive_file_for(exp), drv.send, clock.now, mode)
-    if mode == "lockstep" and not threaded:
-        # serviced by the controller, in its process: the controller cannot go away while the drive
-        # runs, so a wall-clock watchdog could only trip on a host stall, and a lockstep run must not
-        # depend on wall time (the impaired link's periods keep a simulated one: DriveNode.cycle)
-        node.watchdog_timeout = math.inf
     loop = DriveLoop(drv, node)
     pump: Callable[[], None] | None = None
     thread = None
     if not threaded:
         def pump() -> None:
             loop.service(0.0)
-        node.heartbeat()
+        if mode == "lockstep":
+            node.simulated_time_only()  # in the controller's process: no wall-clock timer
+        else:
+            node.heartbeat()
     else:
         priority = DRIVE_PRIORITY if exp.runtime.realtime_priority > 0 else 0
 
