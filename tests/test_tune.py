@@ -159,3 +159,18 @@ def test_the_noise_ratio_splits_the_spectrum_at_the_cutoff() -> None:
     ratio = torque_noise_ratio(task + noise, rate)
     assert abs(ratio - math.sqrt(0.8) / (20.0 / math.sqrt(2))) < 0.01
     assert torque_noise_ratio(np.zeros(100), rate) == 0.0
+
+
+def test_the_procedure_runs_on_a_dask_cluster_with_the_local_executors_result(tmp_path: Path) -> None:
+    from distributed import LocalCluster
+
+    from tdc_hil.study.tune import TuneSettings, tune
+
+    settings = TuneSettings(mbar_start=0.32, gamma_start=40.0, gamma_steps=3)
+    common: dict[str, Any] = {"overrides": ["experiment.duration=1"], "progress": False, "report": False}
+    local = tune(str(S4), "tdcivf", settings, out=str(tmp_path / "local"), jobs=2, **common)
+    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) as cluster:
+        remote = tune(str(S4), "tdcivf", settings, out=str(tmp_path / "dask"), executor="dask",
+                      scheduler=cluster.scheduler_address, **common)
+    assert remote["gains"] == local["gains"] and remote["result"][KEY] == local["result"][KEY]
+    assert remote["cost"]["ran"] == remote["cost"]["runs"] > 3
