@@ -39,7 +39,7 @@ import heapq
 import math
 import random
 from collections import Counter
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any, Literal
 
@@ -104,13 +104,30 @@ class DriveCounters:
     faults: Counter[str] = field(default_factory=Counter)
 
 
+class _Cycle:
+    """Where :meth:`DriveNode.cycle` is in its period: the plant has run ``done`` seconds of it; the
+    frame being handled arrived ``offset`` seconds into it; ``seq`` is the newest command taken."""
+
+    __slots__ = ("done", "offset", "seq")
+
+    def __init__(self) -> None:
+        self.done = 0.0
+        self.offset = 0.0
+        self.seq: int | None = None
+
+    def catch_up(self, node: DriveNode) -> None:
+        """Run the held torque up to the frame's arrival."""
+        if self.offset > self.done:
+            node._run_plant(self.offset - self.done)
+            self.done = self.offset
+
+
 class DriveNode:
     """The drive's protocol and safety logic; the bus and the clock are passed in."""
 
     def __init__(self, cfg: DrivePlantFile, send: Callable[[int, bytes], object],
-                 clock: Callable[[], float], mode: ClockMode = "lockstep", watchdog: bool = True) -> None:
+                 clock: Callable[[], float], mode: ClockMode = "lockstep") -> None:
         self.cfg = cfg
-        self.watchdog = watchdog
         self.send = send
         self.clock = clock
         self.mode = mode
@@ -165,6 +182,10 @@ class DriveNode:
         self._pending: list[tuple[float, int, int, bytes]] = []  # (send_at, order, id, data)
         self._poll_at = self.started
         self._order = 0
+        self.periods = 0               # lockstep: simulated periods run (the lockstep clock)
+        self.idle_heartbeats = True    # heartbeats on the wall clock while no command comes
+        self._cycle: _Cycle | None = None
+        self._silent_periods = 0
 
     # -- state machine -----------------------------------------------------------------------
     def _fire(self, event: Event) -> bool:
@@ -267,6 +288,9 @@ class DriveNode:
         cmd = next(c for c in cmds if c is not None)
         if not self._accept(cmd.seq):
             return
+        cycle = self._cycle
+        if cycle is not None:  # a lockstep period with the link impaired: the held torque acts until now
+            cycle.catch_up(self)
         self.counters.commands += 1
         self._commanded = True
         # 1. how long the previous torque was applied (the only place the clocks differ)
@@ -303,45 +327,105 @@ class DriveNode:
                     self.flags |= SATURATED
                     self.counters.saturated += 1
             torques.append(torque)
-        brake = not enabled and self._brake_when_disabled
-        # 4. physics (a plant that diverged is not stepped again: it has no state left to step)
-        if self.axes == 1:
-            self.applied_torque = torques[0]
-            if not self.diverged:
-                self.plant.advance(torques[0], dt, brake=brake)
-            positions: Any = (self.plant.position,)
-        else:
-            self.applied_torque = torques
-            if not self.diverged:
-                self.plant.advance(np.asarray(torques), dt, brake=brake)
-            positions = self.plant.position.tolist()
-        if not self.diverged and not all(math.isfinite(p) and abs(p) <= self.encoder_range for p in positions):
-            self.diverged = True
-            self.fault(FaultCode.DIVERGED)
-        # 5. limits: position, then speed (a drive trips on overspeed long before a runaway arm
-        #    reaches its position limits: the trip that matters after a controller stall)
-        lo, hi = self._position_limits
-        if enabled and not self.diverged:
-            for pos in positions:
-                if not lo <= pos <= hi:
-                    self.fault(FaultCode.POSITION_LIMIT, int(round(pos * 1000)))
-                    break
-            else:
-                vmax = self._velocity_limit
-                velocities = (self.plant.velocity,) if self.axes == 1 else self.plant.velocity.tolist()
-                for vel in velocities:
-                    if not -vmax <= vel <= vmax:
-                        self.fault(FaultCode.OVERSPEED, int(round(vel * 100)))
-                        break
-        # 6. reply
+        self.applied_torque = torques[0] if self.axes == 1 else torques
+        if cycle is not None:  # the rest of the period is cycle()'s
+            cycle.seq = cmd.seq
+            return
+        # 4. physics; 5. limits; 6. reply
+        positions = self._run_plant(dt)
+        self._check_plant(positions, enabled)
         self._reply(cmd.seq, now, positions)
         # 7. lockstep: heartbeats on the simulated clock (every heartbeat_interval of simulated time)
         #    while commands come, so the frames of a lockstep run do not depend on how fast it ran
         #    (its bus load is exact and repeatable); the wall-clock timer only speaks while idle
         if self.mode == "lockstep":
-            if self.counters.commands % self.commands_per_heartbeat == 0:
-                self.heartbeat()
-            self.next_heartbeat = now + self._heartbeat_interval
+            self._lockstep_period(now)
+
+    def _run_plant(self, dt: float) -> Any:
+        """The applied torque for ``dt`` (the holding brake on unless ENABLED); the positions after it.
+        A plant that diverged is not stepped again: it has no state left to step."""
+        brake = self.state is not DriveState.ENABLED and self._brake_when_disabled
+        if self.axes == 1:
+            if not self.diverged:
+                self.plant.advance(self.applied_torque, dt, brake=brake)
+            return (self.plant.position,)
+        if not self.diverged:
+            self.plant.advance(np.asarray(self.applied_torque), dt, brake=brake)
+        return self.plant.position.tolist()
+
+    def _check_plant(self, positions: Any, enabled: bool) -> None:
+        """After the physics: a plant whose state the encoder cannot report has diverged (FAULT, for
+        good); else, enabled, the limits."""
+        if not self.diverged and not all(math.isfinite(p) and abs(p) <= self.encoder_range for p in positions):
+            self.diverged = True
+            self.fault(FaultCode.DIVERGED)
+        elif enabled and not self.diverged:
+            self._check_limits(positions)
+
+    def _check_limits(self, positions: Any) -> None:
+        """Position, then speed (a drive trips on overspeed long before a runaway arm reaches its
+        position limits: the trip that matters after a controller stall)."""
+        lo, hi = self._position_limits
+        for pos in positions:
+            if not lo <= pos <= hi:
+                self.fault(FaultCode.POSITION_LIMIT, int(round(pos * 1000)))
+                return
+        vmax = self._velocity_limit
+        velocities = (self.plant.velocity,) if self.axes == 1 else self.plant.velocity.tolist()
+        for vel in velocities:
+            if not -vmax <= vel <= vmax:
+                self.fault(FaultCode.OVERSPEED, int(round(vel * 100)))
+                return
+
+    def _lockstep_period(self, now: float) -> None:
+        """One simulated period has passed: a heartbeat every heartbeat_interval of simulated time."""
+        self.periods += 1
+        if self.periods % self.commands_per_heartbeat == 0:
+            self.heartbeat()
+        self.next_heartbeat = now + self._heartbeat_interval if self.idle_heartbeats else math.inf
+
+    def simulated_time_only(self) -> None:
+        """Lockstep, serviced by the controller in its own process: no timer on the wall clock. The
+        controller cannot go away while such a drive runs, so its watchdog and its idle heartbeat
+        could only fire on a host stall (a stall of 0.1 s added a heartbeat to the run's frames, one
+        of 0.5 s faulted the drive), and a lockstep run must not depend on wall time; it sends one
+        heartbeat now and then one every heartbeat_interval of simulated time. (The impaired link's
+        periods keep a watchdog in simulated time: :meth:`cycle`.)"""
+        self.watchdog_timeout = math.inf
+        self.idle_heartbeats = False
+        self.next_heartbeat = math.inf
+        self._poll_at = math.inf
+        self.heartbeat()
+
+    def cycle(self, arrivals: Sequence[tuple[float, int, bytes]]) -> None:
+        """One control period in lockstep with the link impaired (:mod:`tdc_hil.wire.impairment`).
+
+        ``arrivals`` are the frames that reach the drive during the period, ``(offset, id, data)``
+        with ``offset`` seconds into it, in order. A command acts from its arrival on: the plant runs
+        the torque the drive holds up to the arrival and the command's torque for the rest of the
+        period (zero-order hold: a drive that applies a command when it comes). At the end the drive
+        checks its limits and answers the newest command it took in the period; a period without one
+        is answered by nothing (the tdc drive answers commands) and, ``watchdog_periods`` of them in a
+        row while enabled, trips the watchdog: simulated time, never the wall clock. With every frame
+        at offset 0 a period is exactly :meth:`on_command`'s."""
+        cycle = self._cycle = _Cycle()
+        try:
+            for offset, fid, data in arrivals:
+                cycle.offset = offset
+                self.handle_frame(fid, data)
+        finally:
+            self._cycle = None
+        positions = self._run_plant(self.period - cycle.done)
+        enabled = self.state is DriveState.ENABLED
+        self._check_plant(positions, enabled)
+        if cycle.seq is not None:
+            self._silent_periods = 0
+            self._reply(cycle.seq, self.clock(), positions)
+        else:
+            self._silent_periods += 1
+            if enabled and self._silent_periods >= self.cfg.drive.watchdog_periods:
+                self.fault(FaultCode.WATCHDOG)
+        self._lockstep_period(self.clock())
 
     def _status(self) -> int:
         brake = self.state is not DriveState.ENABLED and self._brake_when_disabled
@@ -426,7 +510,7 @@ class DriveNode:
         cooperatively serviced drive polls when it is next called; a drive that was itself stopped
         finds, when it runs again, commands that waited in its queue); from then on, torque off, so
         a command that comes after the expiry never resumes the old torque."""
-        if (self.watchdog and self.state is DriveState.ENABLED and self.last_command_time is not None
+        if (self.state is DriveState.ENABLED and self.last_command_time is not None
                 and now - self.last_command_time > self.watchdog_timeout):
             if self.mode == "realtime":
                 held = self.applied_torque if self.axes == 1 else np.asarray(self.applied_torque)
@@ -439,7 +523,7 @@ class DriveNode:
         if self.state is DriveState.FAULT:
             self._send_fault()
         # the node's clock: wall time, or in lockstep the simulated time (one period per command)
-        elapsed = self.counters.commands * self.period if self.mode == "lockstep" else self.clock() - self.started
+        elapsed = self.periods * self.period if self.mode == "lockstep" else self.clock() - self.started
         uptime = int(elapsed * 1000)
         lockstep = self.mode == "lockstep"
         for node in self.nodes:

@@ -35,7 +35,8 @@ def save(fig: Figure, path: str) -> None:
     fig.savefig(path, dpi=DPI)
 
 
-def _finish(ax: Any) -> None:
+def finish(ax: Any) -> None:
+    """An axes done: the grid and the legend."""
     ax.grid(True, linewidth=0.4, alpha=0.5)
     ax.legend(loc="best", fontsize="small")
 
@@ -44,7 +45,7 @@ def _finish_time(*axes: Any) -> None:
     """Axes whose x is time: the label, the grid and the legend."""
     for ax in axes:
         ax.set_xlabel("time [s]")
-        _finish(ax)
+        finish(ax)
 
 
 def _col(case: Any, name: str) -> np.ndarray:
@@ -62,22 +63,30 @@ def errors_figure(cases: Sequence[Any], title: str) -> Figure:
     ax.set_xlabel("time [s]")
     ax.set_ylabel(r"tracking error $\theta_d - \theta$ [rad]")
     ax.set_title(title)
-    _finish(ax)
+    finish(ax)
     return fig
 
 
 def metrics_figure(cases: Sequence[Any], title: str, xlabel: str) -> Figure:
-    """Maximum and mean absolute error against the swept parameter, one line per law (Figs. 4c, 4d)."""
+    """Maximum and mean absolute error against the swept parameter, one line per law (Figs. 4c, 4d); a
+    law that lacks the parameter (a reference case) as a horizontal line."""
     fig = Figure(figsize=(9.0, 4.0), layout="constrained")
     ax_max, ax_mean = fig.subplots(1, 2)
     laws = list(dict.fromkeys(c.controller for c in cases))
     for i, law in enumerate(laws):
         mine = sorted((c for c in cases if c.controller == law and isinstance(c.value, (int, float))),
                       key=lambda c: float(c.value))
+        refs = [c for c in cases if c.controller == law and getattr(c, "reference", False)]
         x = [float(c.value) for c in mine]
         for ax, key in ((ax_max, "max_abs_error_rad"), (ax_mean, "mean_abs_error_rad")):
             y = [c.metrics.get(key) if c.metrics.get(key) is not None else np.nan for c in mine]
-            ax.plot(x, y, marker="os^d"[i % 4], linestyle="-", color=f"C{i % 10}", label=law_label(law))
+            if mine:
+                ax.plot(x, y, marker="os^d"[i % 4], linestyle="-", color=f"C{i % 10}", label=law_label(law))
+            for r in refs:
+                level = r.metrics.get(key)
+                if level is not None:
+                    ax.axhline(level, color=f"C{i % 10}", linestyle=LAW_STYLES.get(law, "--"), linewidth=1.2,
+                               label=f"{law_label(law)} (reference)")
     ax_max.set_ylabel(r"max $|\theta_d - \theta|$ [rad]")
     ax_mean.set_ylabel(r"mean $|\theta_d - \theta|$ [rad]")
     ax_max.set_title("maximum absolute error")
@@ -85,7 +94,7 @@ def metrics_figure(cases: Sequence[Any], title: str, xlabel: str) -> Figure:
     for ax in (ax_max, ax_mean):
         ax.set_xlabel(xlabel)
         ax.set_ylim(bottom=0.0)
-        _finish(ax)
+        finish(ax)
     fig.suptitle(title)
     return fig
 
@@ -271,7 +280,7 @@ def circle_figure(cases: Sequence[Any], title: str) -> Figure:
     ax_err.set_ylabel(r"tracking error $|x_d - x|$ [mm]")
     ax_err.set_title("(b) tracking error")
     for ax in (ax_xy, ax_err):
-        _finish(ax)
+        finish(ax)
     fig.suptitle(title)
     return fig
 
@@ -286,7 +295,7 @@ def impedance_error_figure(cases: Sequence[Any], title: str) -> Figure:
     ax.set_xlabel("time [s]")
     ax.set_ylabel(r"$|M_{xd}(\ddot x_d-\ddot x)+B_{xd}(\dot x_d-\dot x)+K_{xd}(x_d-x)+F_s|$ [N]")
     ax.set_title(title)
-    _finish(ax)
+    finish(ax)
     return fig
 
 

@@ -18,6 +18,12 @@ on our ids (copies of ours, or someone else's), copies of heartbeats already hea
 A second talker on our ids whose frames pass every check shows as a contradiction: two different
 replies to one seq, a heartbeat counter that jumps, two consecutive commands on our ids that we did
 not send. Each is an id conflict (``conflict`` says which, in one line): the profile ends the run.
+
+``use_late`` (``runtime.late_replies``): a late reply is still counted late, but once every frame
+it needs is in (every encoder and the F/T force of one seq) and it is newer than the last sample
+handed out, it stands in for the awaited reply when that one has not come by the end of the wait:
+over a link with a latency of whole periods (:mod:`tdc_hil.wire.impairment`) the newest sample is
+one that answers an older command, as on any bus a controller reads without waiting.
 """
 
 from __future__ import annotations
@@ -54,7 +60,7 @@ HEARTBEAT_GAP = 8
 class ReplyTracker:
     """The controller's view of its drive nodes (``nodes``, one per axis) and F/T sensor."""
 
-    def __init__(self, codec: Codec, nodes: list[int], sensor_node: int) -> None:
+    def __init__(self, codec: Codec, nodes: list[int], sensor_node: int, use_late: bool = False) -> None:
         self.codec = codec
         self.nodes = nodes
         self.sensor_node = sensor_node
@@ -87,6 +93,13 @@ class ReplyTracker:
         self._fast: dict[int, Callable[[int, bytes], bool]] = {fid: self._encoder_frame for fid in self._encoder_axis}
         self._fast[self._force_id] = self._force_frame
         self._fast[int(Function.FT_TORQUE) + sensor_node] = self._moment_frame
+        # use_late: the replies to older commands still being assembled, the newest complete one, and
+        # the seq of the newest sample handed out
+        self.use_late = use_late
+        self._late: dict[int, tuple[list[Encoder | None], tuple[float, float, float] | None]] = {}
+        self._late_reply: Reply | None = None
+        self._late_seq = -1
+        self._used_seq: int | None = None
 
     def sent(self, axis: int, seq: int, data: bytes) -> None:
         """A command we sent on ``axis`` (so that a copy of it, heard later, is known for one)."""
@@ -94,6 +107,12 @@ class ReplyTracker:
 
     def expect(self, seq: int) -> None:
         """A command with ``seq`` went out: its replies are the awaited ones from now on."""
+        if self.use_late:  # the sample the last tick used
+            if self.reply.positions is not None:
+                self._used_seq = self._want_seq
+            elif self._late_reply is not None:
+                self._used_seq = self._late_seq
+            self._late_reply = None
         self._want_seq = seq
         self.reply = Reply()
         self.encoder = self.moment = None
@@ -101,6 +120,14 @@ class ReplyTracker:
         n = len(self.nodes)
         self._encoders = [None] * n
         self._missing = n
+
+    @property
+    def sample(self) -> Reply:
+        """The tick's measurement: the awaited reply, or (``use_late``) the newest late one instead
+        when the awaited one's encoders did not all come."""
+        if self._late_reply is not None and self.reply.positions is None:
+            return self._late_reply
+        return self.reply
 
     @property
     def complete(self) -> bool:
@@ -212,9 +239,35 @@ class ReplyTracker:
             if function is Function.ENCODER:
                 self.counters["late_replies" if seq not in self._replied_seqs else "duplicate_replies"] += 1
                 self._replied_seqs.add(seq)
+            if self.use_late:
+                self._take_late(fid, seq, value)
         else:
             self.counters["future_replies"] += 1
         return False
+
+    def _newer(self, seq: int, than: int | None) -> bool:
+        return than is None or 0 < ((seq - than) & 0xFFFF) < 0x8000
+
+    def _take_late(self, fid: int, seq: int, value: Encoder | FtForce | FtTorque) -> None:
+        """Assemble a late reply; complete and newer than any sample handed out, it is the stand-in."""
+        if not self._newer(seq, self._used_seq) or (self._late_reply is not None and not self._newer(seq, self._late_seq)):
+            return
+        encoders, force = self._late.get(seq) or ([None] * len(self.nodes), None)
+        axis = self._encoder_axis.get(fid)
+        if axis is not None:
+            encoders[axis] = value  # type: ignore[assignment]
+        elif fid == self._force_id:
+            assert isinstance(value, FtForce)
+            force = (value.fx, value.fy, value.fz)
+        if force is None or any(e is None for e in encoders):
+            self._late[seq] = (encoders, force)
+            if len(self._late) > 64:  # the oldest never completed: its frames were lost
+                del self._late[max(self._late, key=lambda s: (self._want_seq - s) & 0xFFFF)]
+            return
+        self._late.pop(seq, None)
+        position = self.codec.position
+        self._late_reply = Reply([position(e.counts) for e in encoders], force)  # type: ignore[union-attr]
+        self._late_seq = seq
 
     def _duplicate(self, first: object, again: object, what: str) -> None:
         """A second reply to the seq in flight: a copy is harmless, a different one is a second drive."""
