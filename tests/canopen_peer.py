@@ -119,8 +119,13 @@ def p402_run(network: canopen.Network, seconds: float = 1.5, slow: bool = False)
         up = node.tpdo[1]["Position actual value"].raw
         torque_actual = node.tpdo[3]["Torque actual value"].raw              # per mille of 10 Nm
         node.rpdo[1]["Target torque high resolution"].raw = -5_000_000      # -50 Nm
-        time.sleep(0.15)
-        velocity = node.tpdo[2]["Velocity actual value"].raw                # on its way down (inc/s)
+        # on its way down (inc/s) within 0.15 s; in the VM the SYNC runs slower than 1 kHz: up to `seconds`
+        turn = time.monotonic() + (seconds if slow else 0.15)
+        while True:
+            time.sleep(0.05)
+            velocity = node.tpdo[2]["Velocity actual value"].raw
+            if velocity < 0 or time.monotonic() > turn:
+                break
         time.sleep(seconds)
         down = node.tpdo[1]["Position actual value"].raw
         node.state = "SWITCH ON DISABLED"

@@ -151,7 +151,8 @@ def test_replay_of_a_log_onto_vcan0_is_received_frame_for_frame(tmp_path: Path) 
     t = threading.Thread(target=listen)
     t.start()
     ready.wait(30)
-    out = cli_json("replay", log, "--bus", CAN_CHANNEL, timeout=600)
+    # both directions: nothing answers for node 1 or 16 on this vcan0, so the replay may play them too
+    out = cli_json("replay", log, "--bus", CAN_CHANNEL, "--direction", "both", timeout=600)
     t.join(120)
     assert out["frames_sent"] == len(expected)
     assert received == expected

@@ -52,6 +52,13 @@ def qemu_path_arg(p: Path | str) -> str:
     return str(p).replace(",", ",,")
 
 
+# TCG's "max" CPU without AVX2. QEMU 7.2's TCG faults (general protection) on numpy 2.4's AVX2 argsort
+# (x86-simd-sort's vpgatherqq in _multiarray_umath): in the guest's kernel log, "traps: python general
+# protection fault ... in _multiarray_umath", the process dies of SIGSEGV. Without AVX2 numpy runs its
+# x86-64-v2 baseline, which TCG emulates correctly (argsort and the rest give the same results).
+CPU_MODEL = "max,avx2=off"
+
+
 def kernel_cmdline(rundir: Path, log_args: str = KERNEL_LOG_ARGS) -> str:
     return (
         f"console=ttyS0 panic=1 {log_args} sysctl.net.core.rmem_default={RMEM_DEFAULT} "
@@ -67,7 +74,7 @@ def qemu_command(qemu: str, image: Path, initrd: Path, rundir: Path) -> list[str
         qemu,
         "-accel", "tcg,thread=multi",
         "-smp", "2",
-        "-cpu", "max",
+        "-cpu", CPU_MODEL,
         "-m", "1024",
         "-M", "q35",
         "-display", "none",

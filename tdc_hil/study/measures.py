@@ -184,7 +184,8 @@ def impedance_error_norm(log: RunLog, band: float = IMPEDANCE_BAND_S) -> np.ndar
     n = log.ticks.shape[0]
     ex = np.convolve(log.column("e_imp_x"), window)[:n]
     ey = np.convolve(log.column("e_imp_y"), window)[:n]
-    return np.hypot(ex, ey)
+    norm: np.ndarray = np.hypot(ex, ey)
+    return norm
 
 def cooperation_phases(exp: Any) -> dict[str, tuple[float, float]]:
     """Free space (the circle and the rest after it, until the person first pushes), the push, and the
