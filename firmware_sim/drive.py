@@ -285,7 +285,9 @@ class DriveNode:
         now = self.clock()
         if self.mode == "realtime":
             self._watchdog(now)   # a command after the watchdog expired finds the drive faulted
-        cmd = next(c for c in cmds if c is not None)
+        cmd = cmds[0]
+        if cmd is None:
+            cmd = next(c for c in cmds if c is not None)
         if not self._accept(cmd.seq):
             return
         cycle = self._cycle
@@ -304,12 +306,15 @@ class DriveNode:
             self._poll_at = now + self.watchdog_timeout  # an enabled drive's watchdog may be due first
         # 2. state transitions requested by the control words (one state machine for all axes: they
         #    share one safe torque off; every axis must ask for ENABLE)
-        controls = [c.control for c in cmds if c is not None]
-        if self.state is DriveState.FAULT and any(ctl & FAULT_RESET for ctl in controls) and not self.diverged:
+        reset, enable = False, True   # (loops, not any()/all() over generators: this runs every tick)
+        for c in cmds:
+            if c is not None:
+                reset = reset or bool(c.control & FAULT_RESET)
+                enable = enable and bool(c.control & ENABLE)
+        if self.state is DriveState.FAULT and reset and not self.diverged:
             self._fire(Event.RESET)
             self.fault_code = FaultCode.NONE
             self.flags &= ~WATCHDOG_FLAG
-        enable = all(ctl & ENABLE for ctl in controls)
         if enable is not (self.state is DriveState.ENABLED):   # ENABLED and asked to stay so: no transition
             self._fire(Event.ENABLE if enable else Event.DISABLE)
         # 3. the torque to apply, saturated per axis
@@ -356,10 +361,15 @@ class DriveNode:
     def _check_plant(self, positions: Any, enabled: bool) -> None:
         """After the physics: a plant whose state the encoder cannot report has diverged (FAULT, for
         good); else, enabled, the limits."""
-        if not self.diverged and not all(math.isfinite(p) and abs(p) <= self.encoder_range for p in positions):
-            self.diverged = True
-            self.fault(FaultCode.DIVERGED)
-        elif enabled and not self.diverged:
+        if self.diverged:
+            return
+        reach = self.encoder_range
+        for p in positions:
+            if not (math.isfinite(p) and -reach <= p <= reach):
+                self.diverged = True
+                self.fault(FaultCode.DIVERGED)
+                return
+        if enabled:
             self._check_limits(positions)
 
     def _check_limits(self, positions: Any) -> None:

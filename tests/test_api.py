@@ -202,6 +202,14 @@ def test_import_is_light() -> None:
     assert out.split("\n")[:2] == ["[]", "True"], out
 
 
+def test_a_run_does_not_load_matplotlib() -> None:
+    """The API (what `tdc-hil run` calls) draws no figure, so it does not pay matplotlib's import (about
+    half a second): matplotlib loads when a figure is drawn."""
+    code = "import sys, tdc_hil.api, tdc_hil.cli; print('matplotlib' in sys.modules)"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT, check=True).stdout
+    assert out.strip() == "False"
+
+
 def test_unknown_attribute() -> None:
     with pytest.raises(AttributeError, match="no attribute 'nope'"):
         tdc_hil.nope  # noqa: B018

@@ -9,13 +9,15 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
-from matplotlib.figure import Figure
 
-from tdc_hil.study.figures import LAW_STYLES, finish
+from tdc_hil.study.figures import LAW_STYLES, finish, new_figure
 from tdc_hil.study.naming import law_label
+
+if TYPE_CHECKING:
+    from matplotlib.figure import Figure
 
 MARKERS = "os^dv<>"
 LAW_ORDER = ("pid", "afc", "ifbic", "tdcivf", "lugre")
@@ -55,7 +57,7 @@ def parameter_figure(panels: Sequence[tuple[str, Sequence[Series]]], xlabel: str
                      logx: bool = False, symlogx: float | None = None) -> Figure:
     """One panel per (panel title, series); unstable points drawn as red crosses. ``symlogx``: a
     symmetric log x axis, linear below that value (for a sweep that starts at 0)."""
-    fig = Figure(figsize=(5.2 * len(panels), 4.3), layout="constrained")
+    fig = new_figure((5.2 * len(panels), 4.3))
     axes = np.atleast_1d(fig.subplots(1, len(panels), squeeze=False)[0])
     for k, (ax, (name, series)) in enumerate(zip(axes, panels)):
         crossed = False

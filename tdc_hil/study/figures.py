@@ -12,11 +12,9 @@ from __future__ import annotations
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
-from matplotlib.backends.backend_agg import FigureCanvasAgg
-from matplotlib.figure import Figure
 
 from tdc_hil.errors import UserError, output_file
 from tdc_hil.logs.compare import read_runs
@@ -24,13 +22,25 @@ from tdc_hil.logs.reader import RunLog
 from tdc_hil.study.measures import cooperation_phases, impedance_error_norm
 from tdc_hil.study.naming import law_label
 
+if TYPE_CHECKING:   # matplotlib is imported when a figure is drawn: `tdc-hil run` must not pay for it
+    from matplotlib.figure import Figure
+
 LINE_STYLES = ("-", "--", "-.", ":")
 # the chapter's Fig. 12: dotted PID, dashed PID with AFC, solid TDCIVF
 LAW_STYLES: dict[str, Any] = {"pid": ":", "afc": "--", "ifbic": "-.", "tdcivf": "-", "lugre": (0, (5, 1, 1, 1))}
 DPI = 110
 
 
+def new_figure(figsize: tuple[float, float]) -> Figure:
+    """An empty figure (constrained layout) on matplotlib's object API; matplotlib loads here."""
+    from matplotlib.figure import Figure
+
+    return Figure(figsize=figsize, layout="constrained")
+
+
 def save(fig: Figure, path: str) -> None:
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+
     FigureCanvasAgg(fig)
     fig.savefig(path, dpi=DPI)
 
@@ -54,7 +64,7 @@ def _col(case: Any, name: str) -> np.ndarray:
 
 def errors_figure(cases: Sequence[Any], title: str) -> Figure:
     """Tracking error against time, every case overlaid (Figs. 4a, 4b and 6)."""
-    fig = Figure(figsize=(8.0, 4.5), layout="constrained")
+    fig = new_figure((8.0, 4.5))
     ax = fig.add_subplot()
     for i, c in enumerate(cases):
         ax.plot(_col(c, "t"), _col(c, "error"), linestyle=LINE_STYLES[i % len(LINE_STYLES)], color=f"C{i % 10}",
@@ -70,7 +80,7 @@ def errors_figure(cases: Sequence[Any], title: str) -> Figure:
 def metrics_figure(cases: Sequence[Any], title: str, xlabel: str) -> Figure:
     """Maximum and mean absolute error against the swept parameter, one line per law (Figs. 4c, 4d); a
     law that lacks the parameter (a reference case) as a horizontal line."""
-    fig = Figure(figsize=(9.0, 4.0), layout="constrained")
+    fig = new_figure((9.0, 4.0))
     ax_max, ax_mean = fig.subplots(1, 2)
     laws = list(dict.fromkeys(c.controller for c in cases))
     for i, law in enumerate(laws):
@@ -102,7 +112,7 @@ def metrics_figure(cases: Sequence[Any], title: str, xlabel: str) -> Figure:
 def ivf_figure(cases: Sequence[Any], title: str) -> Figure:
     """Target-dynamics injection torque and IVF torque against time, one row per case (Fig. 7)."""
     n = len(cases)
-    fig = Figure(figsize=(10.0, 2.6 * n + 0.6), layout="constrained")
+    fig = new_figure((10.0, 2.6 * n + 0.6))
     axes = np.atleast_2d(fig.subplots(n, 2, sharex=True, squeeze=False))
     letters = "abcdefghijklmnopqrstuvwxyz"
     for i, c in enumerate(cases):
@@ -125,7 +135,7 @@ def trajectory_figure(cases: Sequence[Any], title: str) -> Figure:
     """The chapter's Fig. 12: (a) the desired trajectory and the measured positions, (b) the tracking
     errors; laws told apart by line style (dotted PID, dashed PID + AFC, solid TDCIVF), the desired
     trajectory drawn once per experiment. ``tdc-hil compare --plot`` and the sweep report both draw it."""
-    fig = Figure(figsize=(8.0, 6.5), layout="constrained")
+    fig = new_figure((8.0, 6.5))
     ax_pos, ax_err = fig.subplots(2, 1, sharex=True)
     experiments = list(dict.fromkeys(c.experiment for c in cases))
     for name in experiments:
@@ -196,7 +206,7 @@ def contact_figure(cases: Sequence[Any], title: str) -> Figure:
     """Position against the wall and interaction torque against time, one column per swept value."""
     values = list(dict.fromkeys(_key(c.value) for c in cases))
     cols = max(1, len(values))
-    fig = Figure(figsize=(5.5 * cols, 6.5), layout="constrained")
+    fig = new_figure((5.5 * cols, 6.5))
     axes = fig.subplots(2, cols, sharex=True, squeeze=False)
     for j, v in enumerate(values):
         ax_pos, ax_tau = axes[0][j], axes[1][j]
@@ -237,7 +247,7 @@ def contact_figure(cases: Sequence[Any], title: str) -> Figure:
 def cooperation_figure(cases: Sequence[Any], title: str) -> Figure:
     """Figs. 8 and 9: end-effector position (measured and desired) and the force the person applies (from
     the F/T frames), against time; one column per law."""
-    fig = Figure(figsize=(5.5 * max(1, len(cases)), 6.5), layout="constrained")
+    fig = new_figure((5.5 * max(1, len(cases)), 6.5))
     axes = fig.subplots(2, max(1, len(cases)), sharex=True, squeeze=False)
     for j, c in enumerate(cases):
         ax_pos, ax_f = axes[0][j], axes[1][j]
@@ -257,7 +267,7 @@ def cooperation_figure(cases: Sequence[Any], title: str) -> Figure:
 
 def circle_figure(cases: Sequence[Any], title: str) -> Figure:
     """Fig. 10b: (a) the circle drawn in free space, desired and measured; (b) the tracking error."""
-    fig = Figure(figsize=(11.0, 4.8), layout="constrained")
+    fig = new_figure((11.0, 4.8))
     ax_xy, ax_err = fig.subplots(1, 2)
     for i, c in enumerate(cases):
         t = _col(c, "t")
@@ -287,7 +297,7 @@ def circle_figure(cases: Sequence[Any], title: str) -> Figure:
 
 def impedance_error_figure(cases: Sequence[Any], title: str) -> Figure:
     """Fig. 10d: the norm of the impedance error, averaged over 0.1 s, against time."""
-    fig = Figure(figsize=(8.0, 4.5), layout="constrained")
+    fig = new_figure((8.0, 4.5))
     ax = fig.add_subplot()
     for i, c in enumerate(cases):
         ax.plot(_col(c, "t"), impedance_error_norm(c.log), color=f"C{i}", linestyle=LINE_STYLES[i % len(LINE_STYLES)],

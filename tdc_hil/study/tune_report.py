@@ -10,16 +10,18 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
-from matplotlib.figure import Figure
 
 from tdc_hil.errors import UserError
-from tdc_hil.study.figures import finish, save
+from tdc_hil.study.figures import finish, new_figure, save
 from tdc_hil.study.naming import law_label
 from tdc_hil.study.report import md_table
 from tdc_hil.study.tables import fmt
+
+if TYPE_CHECKING:
+    from matplotlib.figure import Figure
 
 MARKERS = "os^d"
 
@@ -52,7 +54,7 @@ def best_so_far(doc: dict[str, Any], key: str) -> list[float]:
 
 def step4_figure(doc: dict[str, Any]) -> Figure:
     """Noise ratio and error against Mbar (Gamma = 0), per joint; the threshold and the chosen Mbar."""
-    fig = Figure(figsize=(10.0, 4.2), layout="constrained")
+    fig = new_figure((10.0, 4.2))
     ax_noise, ax_err = fig.subplots(1, 2)
     n = _joints(doc)
     key = {"max": "max_abs_error_rad", "mean": "mean_abs_error_rad", "rms": "rms_error_rad"}[doc["error"]]
@@ -83,7 +85,7 @@ def step4_figure(doc: dict[str, Any]) -> Figure:
 
 def step5_figure(doc: dict[str, Any]) -> Figure:
     """Error and noise ratio against Gamma (Mbar of step 4), per joint; the chosen Gamma."""
-    fig = Figure(figsize=(10.0, 4.2), layout="constrained")
+    fig = new_figure((10.0, 4.2))
     ax_err, ax_noise = fig.subplots(1, 2)
     n = _joints(doc)
     key = {"max": "max_abs_error_rad", "mean": "mean_abs_error_rad", "rms": "rms_error_rad"}[doc["error"]]
@@ -116,7 +118,7 @@ def cost_figure(docs: Sequence[dict[str, Any]], key: str, title: str,
                 references: Sequence[tuple[str, float]] = ()) -> Figure:
     """The error reached (best so far) against the runs spent, one line per procedure; hand gains as
     horizontal lines."""
-    fig = Figure(figsize=(8.0, 4.5), layout="constrained")
+    fig = new_figure((8.0, 4.5))
     ax = fig.add_subplot()
     for i, d in enumerate(docs):
         y = best_so_far(d, key)
