@@ -175,3 +175,21 @@ def test_heartbeats_and_faults_update_the_drive_state_only() -> None:
 def test_bus_failure_is_an_os_error() -> None:
     assert issubclass(BusFailure, OSError)
     assert math.isfinite(L)
+
+
+@pytest.mark.parametrize("profile", ["tdc", "cia402"])
+def test_a_run_past_the_seq_wrap_runs_on(profile: str) -> None:
+    """Over 65 536 ticks the 16-bit seq wraps (and the summary streams its figures): the run goes on
+    as before the wrap, every reply taken, nothing counted as a copy or a stranger's. (The tracker's
+    table of sent commands once held only 32 768 seqs: such a run ended in a traceback at tick 32 768.)"""
+    from conftest import cli_json
+
+    run = cli_json("run", "-e", str(S4), "-c", "tdcivf", "--mode", "lockstep", "--profile", profile, "--no-log",
+                   "--set", "experiment.duration=70", timeout=600)["runs"][0]
+    assert run["ticks"] == 70000 and run.get("fault") is None
+    assert run["timing"]["percentiles"] == "log histogram, 0.05 %"
+    assert run["timing"]["lost_replies"] == 0 and run["timing"]["late_replies"] == 0
+    frames = run["frames"]
+    assert frames["replies"] >= 70000
+    assert frames.get("copied_commands", 0) == frames.get("foreign_commands", 0) == frames.get("id_conflicts", 0) == 0
+    assert abs(run["max_abs_error_rad"] - 0.004193356566496928) < 1e-15   # the periodic trajectory's, as in 6 s

@@ -86,7 +86,7 @@ class ReplyTracker:
         self._reply_ids = {*self._encoder_axis, self._force_id, int(Function.FT_TORQUE) + sensor_node}
         # what we sent (a CRC-32 of each command by axis and seq: one seq cycle, 512 KiB an axis), to tell
         # a copy of our own command from another master's
-        self._sent = [array("L", bytes(4 * 65536)) for _ in nodes]
+        self._sent = [array("L", [0]) * 65536 for _ in nodes]   # the CRC of the command sent with each seq
         self._foreign_seq: int | None = None
         self._heartbeats: dict[int, tuple[int, list[bytes]]] = {}  # node -> (counter, recent payloads)
         # the awaited replies go straight to their handler (this runs three times a tick)
