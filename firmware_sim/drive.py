@@ -360,7 +360,8 @@ class DriveNode:
 
     def _check_plant(self, positions: Any, enabled: bool) -> None:
         """After the physics: a plant whose state the encoder cannot report has diverged (FAULT, for
-        good); else, enabled, the limits."""
+        good); else, enabled, the limits: position, then speed (a drive trips on overspeed long before
+        a runaway arm reaches its position limits: the trip that matters after a controller stall)."""
         if self.diverged:
             return
         reach = self.encoder_range
@@ -369,12 +370,8 @@ class DriveNode:
                 self.diverged = True
                 self.fault(FaultCode.DIVERGED)
                 return
-        if enabled:
-            self._check_limits(positions)
-
-    def _check_limits(self, positions: Any) -> None:
-        """Position, then speed (a drive trips on overspeed long before a runaway arm reaches its
-        position limits: the trip that matters after a controller stall)."""
+        if not enabled:
+            return
         lo, hi = self._position_limits
         for pos in positions:
             if not lo <= pos <= hi:

@@ -193,3 +193,39 @@ def test_a_run_past_the_seq_wrap_runs_on(profile: str) -> None:
     assert frames["replies"] >= 70000
     assert frames.get("copied_commands", 0) == frames.get("foreign_commands", 0) == frames.get("id_conflicts", 0) == 0
     assert abs(run["max_abs_error_rad"] - 0.004193356566496928) < 1e-15   # the periodic trajectory's, as in 6 s
+
+
+@pytest.mark.parametrize("experiment", ["paper_s4.yaml", "planar2_joints.yaml"])
+def test_a_run_without_a_log_has_the_logged_runs_summary(experiment: str, tmp_path) -> None:  # type: ignore[no-untyped-def]
+    """Without a sink the loop builds no tick rows (the summary takes the error straight from the law):
+    its figures equal a logged run's to the bit, one joint (error) and two (error_norm)."""
+    from conftest import EXPERIMENTS, cli_json
+
+    args = ["run", "-e", str(EXPERIMENTS / experiment), "-c", "tdcivf", "--set", "experiment.duration=1.5"]
+    bare = cli_json(*args, "--no-log")["runs"][0]
+    logged = cli_json(*args, "--out", str(tmp_path))["runs"][0]
+    for key in ("ticks", "max_abs_error_rad", "mean_abs_error_rad", "rms_error_rad", "max_abs_error_m",
+                "mean_abs_error_m", "rms_error_m"):
+        assert bare.get(key) == logged.get(key), key
+    assert any(isinstance(bare.get(k), float) and bare[k] > 0 for k in ("max_abs_error_rad", "max_abs_error_m"))
+
+
+def test_a_realtime_run_leaves_the_calling_process_as_it_found_it() -> None:
+    """A realtime run in a process that goes on (the API in a notebook, this test session) asks for
+    SCHED_FIFO and a CPU for its loop, then gives both back: left at SCHED_FIFO, every process started
+    afterwards inherited it (a busy child at FIFO 50 on each CPU hung the next run of the suite)."""
+    import os
+    import subprocess
+    import sys
+
+    from tdc_hil import api
+
+    before = (os.sched_getscheduler(0), os.sched_getparam(0).sched_priority, os.sched_getaffinity(0))
+    runs = api.run(str(S4), "pid", mode="realtime", log=False,
+                           overrides=["experiment.duration=0.2", "runtime.cpu=0", "runtime.max_missed_replies=1000",
+                                      "drive.watchdog_periods=5000"])
+    assert runs["pid"].ticks == 200, runs.fault
+    assert (os.sched_getscheduler(0), os.sched_getparam(0).sched_priority, os.sched_getaffinity(0)) == before
+    child = subprocess.run([sys.executable, "-c", "import os; print(os.sched_getscheduler(0))"],
+                           capture_output=True, text=True, check=True).stdout
+    assert int(child) == before[0]

@@ -1,7 +1,10 @@
 """Real-time process set-up, shared by the controller and the drive process.
 
 ``setup_realtime`` asks for SCHED_FIFO, locks memory (mlockall) and pins the CPU when permitted and
-returns one note per thing it could not do, so the caller can say so once. ``gc_held`` keeps the
+returns one note per thing it could not do, so the caller can say so once; ``current_scheduling`` and
+``restore_scheduling`` put a process that runs a realtime loop and goes on (the API in a notebook, a
+test session, a sweep) back as it was: left at SCHED_FIFO, every process it starts inherits the
+policy, and one busy child then starves the machine's other work on that CPU. ``gc_held`` keeps the
 garbage collector out of a loop. (The absolute-deadline wait is the loop's clock:
 :class:`tdc_hil.loop.clock.PerfClock`.)
 """
@@ -14,8 +17,51 @@ import gc
 import os
 from collections.abc import Iterator
 from contextlib import contextmanager
+from dataclasses import dataclass
 
 MCL_CURRENT, MCL_FUTURE = 1, 2
+
+
+@dataclass(frozen=True)
+class Scheduling:
+    """A thread's scheduling policy and priority, the process's CPUs, and whether its memory is locked."""
+
+    policy: int
+    priority: int
+    cpus: frozenset[int]
+    locked: bool
+
+
+def _memory_locked() -> bool:
+    try:
+        with open("/proc/self/status") as f:
+            for line in f:
+                if line.startswith("VmLck:"):
+                    return int(line.split()[1]) > 0
+    except OSError:
+        pass
+    return False
+
+
+def current_scheduling() -> Scheduling:
+    return Scheduling(os.sched_getscheduler(0), os.sched_getparam(0).sched_priority,
+                      frozenset(os.sched_getaffinity(0)), _memory_locked())
+
+
+def restore_scheduling(saved: Scheduling) -> None:
+    """Back to ``saved`` (what :func:`setup_realtime` changed; nothing it could not change)."""
+    try:
+        if (os.sched_getscheduler(0), os.sched_getparam(0).sched_priority) != (saved.policy, saved.priority):
+            os.sched_setscheduler(0, saved.policy, os.sched_param(saved.priority))
+        if frozenset(os.sched_getaffinity(0)) != saved.cpus:
+            os.sched_setaffinity(0, saved.cpus)
+    except OSError:
+        pass
+    if not saved.locked and _memory_locked():
+        try:
+            ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6", use_errno=True).munlockall()
+        except OSError:
+            pass
 
 
 def setup_realtime(priority: int, cpu: int | None) -> list[str]:

@@ -251,7 +251,7 @@ def _run(exp: Experiment, law: ControlLaw, link: Link, mode: Mode, handle: Drive
          notes: list[str]) -> tuple[RunResult, ControllerNode]:
     profile = make_profile(exp, link, mode)
     node = ControllerNode(exp, law, profile, link.clock, mode, None, stop_requested)
-    meter = BusLoadMeter()
+    meter = BusLoadMeter(BusLoadMeter.BATCH if mode == "realtime" else BusLoadMeter.LOCKSTEP_BATCH)
     link.port.listeners.append(meter)
     node.idle_work.append(meter.maybe_settle)
     sink = sink_factory(node.fields, handle.pid) if sink_factory is not None else None
@@ -264,6 +264,7 @@ def _run(exp: Experiment, law: ControlLaw, link: Link, mode: Mode, handle: Drive
         elif isinstance(sink, SinkSet):  # the log and the live view, each hearing every frame
             link.port.listeners.extend(sink.listeners)
             logger_pid = sink.pid
+    scheduling = rt.current_scheduling()
     if mode == "realtime":
         notes.extend(rt.setup_realtime(exp.runtime.realtime_priority, exp.runtime.cpu))
     other = handle.pid if handle.pid not in (None, os.getpid()) else None
@@ -286,7 +287,10 @@ def _run(exp: Experiment, law: ControlLaw, link: Link, mode: Mode, handle: Drive
         if impaired is not None:
             impaired.stop()
 
-    record = node.run(started, ended)
+    try:
+        record = node.run(started, ended)
+    finally:   # the caller's process goes on (the API, a sweep): not at SCHED_FIFO, not pinned
+        rt.restore_scheduling(scheduling)
     cpu = time.process_time() - cpu0 if cpu0 else 0.0
     after = [procfs.cpu_seconds(p) if p else None for p in pids]
     notes.extend(node.notes)

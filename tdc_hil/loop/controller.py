@@ -19,6 +19,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
+from operator import attrgetter
 from typing import Literal, Protocol
 
 from tdc_hil.config.experiment import Experiment, PlantConfig
@@ -76,7 +77,9 @@ class ControllerNode:
         self.lever_arm = exp.plant.length if isinstance(exp.plant, PlantConfig) else 1.0
         self.notes: list[str] = []
         self.idle_work: list[Callable[[], None]] = []
-        """Called once per tick after its work is done (realtime: before the wait for the next deadline)."""
+        """Called after a tick's work is done: every tick in realtime (before the wait for the next
+        deadline), every 16th in lockstep (the work is batches of thousands of ticks: the bus load's
+        frames, the summary's chunks)."""
 
     def run(self, on_started: Callable[[], None] | None = None,
             on_ended: Callable[[], None] | None = None) -> LoopRecord:
@@ -94,6 +97,9 @@ class ControllerNode:
         lost_while_stalled = 0
         error_at = self.layout.index(ERROR)
         row = self.layout.row
+        # no sink (--no-log, the tuner's and the studies' runs): the summary needs the error, not the row
+        rows = not isinstance(self.sink, NullSink)
+        error_of = attrgetter("error" if self.joints == 1 else "error_norm")
         measure = MeasurementSource(self.joints, self.lever_arm)
         sink = self.sink
         idle = (*self.idle_work, figures.fold)
@@ -137,9 +143,12 @@ class ControllerNode:
                         if lateness > stall or clock.now() - (sent + reply_timeout) > stall:
                             lost_while_stalled += 1
                     measure.update(reply)
-                    values = row(k, t, m, law, torque, lateness, rtt, profile.seq)
-                    add(values[error_at], lateness, rtt)
-                    sink.tick(values)
+                    if rows:
+                        values = row(k, t, m, law, torque, lateness, rtt, profile.seq)
+                        add(values[error_at], lateness, rtt)
+                        sink.tick(values)
+                    else:
+                        add(error_of(law), lateness, rtt)
                     fault = profile.fault()
                     if fault is not None:
                         break
@@ -150,8 +159,9 @@ class ControllerNode:
                     if self.stop_requested():
                         fault = "interrupted"
                         break
-                    for work in idle:
-                        work()
+                    if realtime or not k & 15:   # lockstep: every 16th tick (the work comes in batches)
+                        for work in idle:
+                            work()
             except (BusFailure, LogFailure) as exc:   # the bus or the log is gone: end the run, torque off
                 fault = str(exc)
             ended = clock.now()

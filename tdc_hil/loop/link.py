@@ -39,11 +39,24 @@ class Link:
         """Hand every frame to ``handle`` until it says complete (returns the clock time then) or the
         clock passes ``until`` (returns None)."""
         clock = self.clock
-        pumped = self.pump is not None
+        pump = self.pump
+        if pump is not None:
+            # embedded: the drive runs when the inbox is empty; nothing to wait for, no clock to read
+            # (:meth:`recv` inlined: four frames a tick come through here)
+            recv = self.port.recv
+            while True:
+                frame = recv(0.0)
+                if frame is None:
+                    pump()
+                    frame = recv(0.0)
+                    if frame is None:
+                        return None
+                if handle(frame[0], frame[1]):
+                    return clock.now()
         while True:
-            frame = self.recv(max(0.0, until - clock.now()))
+            frame = self.port.recv(max(0.0, until - clock.now()))
             if frame is None:
-                if pumped or clock.now() >= until:
+                if clock.now() >= until:
                     return None
                 continue
             if handle(frame[0], frame[1]):

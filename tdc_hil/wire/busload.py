@@ -179,9 +179,14 @@ class BusLoadMeter:
     """
 
     BATCH = 512          # frames counted at once by :meth:`maybe_settle` (about 0.2 ms of work)
+    # lockstep: nothing waits on a tick, and numpy's cost per call amortised over 16 times the frames
+    # counts a frame in 0.5 us instead of 1.1 (the 512-frame batches were 8 % of an embedded lockstep
+    # tick by py-spy)
+    LOCKSTEP_BATCH = 8192
     LIMIT = 1 << 16      # frames buffered at most (the listener settles itself beyond that)
 
-    def __init__(self) -> None:
+    def __init__(self, batch: int = BATCH) -> None:
+        self.batch = batch
         self.counting = True
         self._reset()
 
@@ -218,7 +223,7 @@ class BusLoadMeter:
 
     def maybe_settle(self) -> None:
         """Count the buffer once a batch is full: the loop calls this where it has time to spare."""
-        if len(self._data) >= self.BATCH:
+        if len(self._data) >= self.batch:
             self.settle()
 
     def settle(self) -> None:

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from typing import Any
+from zlib import crc32
 
 from tdc_hil.config.experiment import Experiment
 from tdc_hil.laws.base import as_list
@@ -44,10 +45,10 @@ class TdcProfile:
         self.seq = seq = (self.seq + 1) & 0xFFFF
         tracker = self.tracker
         tracker.expect(seq)
-        encode, send, sent = self.codec.torque_command, self.link.send, tracker.sent
+        encode, send, sent = self.codec.torque_command, self.link.send, tracker.sent_crcs
         for axis, (node, tau) in enumerate(zip(self.nodes, as_list(torques))):
             fid, data = encode(node, seq, tau, ENABLE)
-            sent(axis, seq, data)
+            sent[axis][seq] = crc32(data)          # ReplyTracker.sent, inlined: this runs every tick
             send(fid, data)
         return self.link.clock.now()
 

@@ -86,7 +86,7 @@ class ReplyTracker:
         self._reply_ids = {*self._encoder_axis, self._force_id, int(Function.FT_TORQUE) + sensor_node}
         # what we sent (a CRC-32 of each command by axis and seq: one seq cycle, 512 KiB an axis), to tell
         # a copy of our own command from another master's
-        self._sent = [array("L", [0]) * 65536 for _ in nodes]   # the CRC of the command sent with each seq
+        self.sent_crcs = [array("L", [0]) * 65536 for _ in nodes]   # the CRC-32 of the command sent with each seq
         self._foreign_seq: int | None = None
         self._heartbeats: dict[int, tuple[int, list[bytes]]] = {}  # node -> (counter, recent payloads)
         # the awaited replies go straight to their handler (this runs three times a tick)
@@ -103,7 +103,7 @@ class ReplyTracker:
 
     def sent(self, axis: int, seq: int, data: bytes) -> None:
         """A command we sent on ``axis`` (so that a copy of it, heard later, is known for one)."""
-        self._sent[axis][seq & 0xFFFF] = zlib.crc32(data)
+        self.sent_crcs[axis][seq & 0xFFFF] = zlib.crc32(data)
 
     def expect(self, seq: int) -> None:
         """A command with ``seq`` went out: its replies are the awaited ones from now on."""
@@ -293,7 +293,7 @@ class ReplyTracker:
     def _take_command(self, fid: int, data: bytes, value: TorqueCommand) -> None:
         """A valid command on one of our drives' ids: a copy of one of ours, or another master's."""
         axis = self._command_axis.get(fid)
-        if axis is not None and self._sent[axis][value.seq & 0xFFFF] == zlib.crc32(data):
+        if axis is not None and self.sent_crcs[axis][value.seq & 0xFFFF] == zlib.crc32(data):
             self.counters["copied_commands"] += 1
             return
         self.counters["foreign_commands"] += 1
