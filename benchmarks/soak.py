@@ -65,10 +65,18 @@ def main(argv: list[str] | None = None) -> int:
     run = json.loads(stdout)["runs"][0]
     good = [s for s in samples if s["controller_kib"] and s["drive_kib"]]
     t = run["timing"]
+    # the log as tdc-hil info reads it back: every tick run is in the file
+    info = json.loads(subprocess.run([sys.executable, "-m", "tdc_hil", "info", run["mcap"], "--json"], cwd=ROOT,
+                                     capture_output=True, text=True, check=True).stdout)
     result = {
         "minutes": args.minutes, "bus": args.bus, "controller": args.controller, "ticks": run["ticks"],
         "missed_deadlines": t["missed_deadlines"], "lost_replies": t["lost_replies"],
         "late_replies": t["late_replies"], "lateness_us": t["lateness_us"], "rtt_us": t["rtt_us"],
+        # ticks whose reply was not there in time (late or lost): while the controller itself was stalled
+        # (late at its tick, or woken late from the wait) they are the host's, the rest the drive's or the bus's
+        "missing_while_controller_stalled": t.get("lost_while_stalled"),
+        "missing_otherwise": t["late_replies"] + t["lost_replies"] - (t.get("lost_while_stalled") or 0),
+        "mcap_ticks": info.get("ticks"), "mcap_complete": info.get("complete"),
         "rss_kib": {"controller": {"start": good[0]["controller_kib"], "end": good[-1]["controller_kib"],
                                    "max": max(s["controller_kib"] for s in good)},
                     "drive": {"start": good[0]["drive_kib"], "end": good[-1]["drive_kib"],
@@ -80,7 +88,10 @@ def main(argv: list[str] | None = None) -> int:
         Path(args.json).write_text(text + "\n")
     r = result["rss_kib"]
     print(f"soak {args.minutes:g} min over {args.bus}: {run['ticks']} ticks, {t['missed_deadlines']} missed deadlines, "
-          f"{t['lost_replies']} lost replies, lateness max {t['lateness_us']['max']} us; RSS controller "
+          f"{t['lost_replies']} lost and {t['late_replies']} late replies (of the ticks without their reply, "
+          f"{result['missing_while_controller_stalled']} while the controller was stalled, "
+          f"{result['missing_otherwise']} otherwise), lateness max {t['lateness_us']['max']} us; MCAP {info.get('ticks')} ticks, "
+          f"complete {info.get('complete')}; RSS controller "
           f"{r['controller']['start']} -> {r['controller']['end']} KiB, drive {r['drive']['start']} -> "
           f"{r['drive']['end']} KiB" if r else "no RSS samples")
     return 0

@@ -59,3 +59,20 @@ def test_quick_benchmark_runs_and_has_the_keys(tmp_path: Path) -> None:
     assert "socketcan" in r["transports"]
     assert len(r["targets"]) >= 9 and all("met" in t for t in r["targets"])
     assert "| target |" in proc.stdout and "| transport | profile |" in proc.stdout
+
+
+def test_a_short_soak_reports_its_figures_and_a_complete_log(tmp_path: Path) -> None:
+    """The soak's figures are measured and sane (not a timing target: the machine is shared): every tick
+    run is in the MCAP, the ticks without their reply are split into the controller's stalls and the
+    rest, both processes' resident memory sampled."""
+    out = tmp_path / "soak.json"
+    proc = subprocess.run([sys.executable, "-m", "benchmarks.soak", "--minutes", "0.1", "--json", str(out),
+                           "--out", str(tmp_path)], cwd=ROOT, capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    r = json.loads(out.read_text())
+    assert r["ticks"] == 6000 and r["mcap_ticks"] == 6000 and r["mcap_complete"] is True
+    assert r["missing_while_controller_stalled"] + r["missing_otherwise"] == r["late_replies"] + r["lost_replies"]
+    assert r["missing_while_controller_stalled"] >= 0 and r["missing_otherwise"] >= 0
+    for side in ("controller", "drive"):
+        assert 10_000 < r["rss_kib"][side]["start"] <= r["rss_kib"][side]["max"] < 2_000_000
+    assert "soak 0.1 min" in proc.stdout
