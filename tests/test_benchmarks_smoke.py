@@ -76,3 +76,16 @@ def test_a_short_soak_reports_its_figures_and_a_complete_log(tmp_path: Path) -> 
     for side in ("controller", "drive"):
         assert 10_000 < r["rss_kib"][side]["start"] <= r["rss_kib"][side]["max"] < 2_000_000
     assert "soak 0.1 min" in proc.stdout
+
+
+def test_compare_trees_measures_both_checkouts(tmp_path: Path) -> None:
+    """The old-against-new throughput comparison runs each tree's own CLI, interleaved (here: this
+    checkout against itself, two short rounds): figures measured and sane, not a target."""
+    out = tmp_path / "cmp.json"
+    proc = subprocess.run([sys.executable, "-m", "benchmarks.compare_trees", str(ROOT), str(ROOT), "--rounds", "2",
+                           "--seconds", "0.5", "--json", str(out)], cwd=ROOT, capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    r = json.loads(out.read_text())
+    for side in ("old", "new"):
+        assert len(r[side]["rates"]) == 2 and all(100 < x < 1e6 for x in r[side]["rates"])
+        assert 0 < r[side]["cpu_us_min"] <= r[side]["cpu_us_median"] < 10_000
