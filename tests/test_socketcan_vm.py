@@ -18,7 +18,7 @@ import pytest
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT / "scripts"))
 
-from socketcan_vm import apt, common, elf, guest, initramfs, kernel, vm  # noqa: E402
+from socketcan_vm import apt, canutils, common, elf, guest, initramfs, kernel, vm  # noqa: E402
 from socketcan_vm.cli import main, parse_args, precollect, source_dirs  # noqa: E402
 
 # ------------------------------------------------------------------------------------------ helpers
@@ -323,6 +323,35 @@ def test_qemu_command_is_multithreaded_tcg_with_rmem_and_the_shared_root(tmp_pat
     assert f"tdchil_run={tmp_path}" in append and "console=ttyS0" in append
     assert "local,path=/,mount_tag=hostroot,security_model=none,multidevs=remap" in joined
     assert "kvm" not in joined
+    assert cmd[cmd.index("-cpu") + 1] == "max,avx2=off"   # QEMU 7.2's TCG faults on numpy's AVX2 argsort
+
+
+def test_guest_path_has_the_tools_after_the_venv() -> None:
+    env = guest.guest_env("/v", {}, tty=False, columns=80, tools=["/c/can-utils/1/bin"])
+    assert env["PATH"].startswith("/v/bin:/c/can-utils/1/bin:/usr/local/sbin:")
+
+
+def test_can_utils_are_unpacked_once_into_the_cache_by_version(tmp_path: Path) -> None:
+    class FakeApt:
+        downloads = 0
+
+        def known(self, pkg: str) -> str:
+            assert pkg == "can-utils"
+            return "1:2020.11.0-1"
+
+        def download_extract(self, pkg: str, work: Path) -> Path:
+            self.downloads += 1
+            (work / "root" / "usr" / "bin").mkdir(parents=True)
+            for tool in canutils.TOOLS:
+                (work / "root" / "usr" / "bin" / tool).write_text(tool)
+            return work / "root"
+
+    (tmp_path / "tmp").mkdir()
+    fake = FakeApt()
+    bindir = canutils.ensure_can_utils(tmp_path, fake)  # type: ignore[arg-type]
+    assert bindir == tmp_path / "can-utils" / "1_2020.11.0-1" / "bin"
+    assert sorted(p.name for p in bindir.iterdir()) == sorted(canutils.TOOLS)
+    assert canutils.ensure_can_utils(tmp_path, fake) == bindir and fake.downloads == 1   # cached
 
 
 def test_console_is_cleaned_of_carriage_returns_and_escapes() -> None:

@@ -17,11 +17,14 @@ PASSTHROUGH = re.compile(r"^(TDC_HIL_\w+|PYTEST_\w+|PYTHON\w+|HYPOTHESIS_\w+|CI|
 NOT_PASSED = ("TDC_HIL_VM_CACHE", "PYTHONHOME")
 
 
-def guest_env(venv: str, host_env: Mapping[str, str], tty: bool, columns: int) -> dict[str, str]:
-    """pytest's environment in the guest: the venv first on PATH, a private HOME and TMPDIR, and
-    ``TDC_HIL_SOCKETCAN=vm``, ``TDC_HIL_CAN_CHANNEL``, ``TDC_HIL_IN_VM=1`` (function, never timing)."""
+def guest_env(venv: str, host_env: Mapping[str, str], tty: bool, columns: int,
+              tools: Sequence[str] = ()) -> dict[str, str]:
+    """pytest's environment in the guest: the venv first on PATH (then ``tools``, e.g. can-utils' folder),
+    a private HOME and TMPDIR, and ``TDC_HIL_SOCKETCAN=vm``, ``TDC_HIL_CAN_CHANNEL``, ``TDC_HIL_IN_VM=1``
+    (function, never timing)."""
+    extra = "".join(f"{t}:" for t in tools)
     env = {
-        "PATH": f"{venv}/bin:/usr/local/sbin:/usr/local/bin:/usr/sbin:/usr/bin:/sbin:/bin",
+        "PATH": f"{venv}/bin:{extra}/usr/local/sbin:/usr/local/bin:/usr/sbin:/usr/bin:/sbin:/bin",
         "HOME": f"{GUEST_TMP}/home",
         "TMPDIR": f"{GUEST_TMP}/tmp",
         "VIRTUAL_ENV": venv,
@@ -78,8 +81,9 @@ def guest_script(
     )
 
 
-def write_guest_script(rundir: Path, cwd: str, python: str, venv: str, pytest_args: Sequence[str]) -> None:
+def write_guest_script(rundir: Path, cwd: str, python: str, venv: str, pytest_args: Sequence[str],
+                       tools: Sequence[str] = ()) -> None:
     """``rundir/guest.sh`` for this host's terminal and environment."""
     tty = sys.stdout.isatty()
-    env = guest_env(venv, os.environ, tty, shutil.get_terminal_size().columns)
+    env = guest_env(venv, os.environ, tty, shutil.get_terminal_size().columns, tools)
     (rundir / "guest.sh").write_text(guest_script(rundir, cwd, python, pytest_args, env, tty))

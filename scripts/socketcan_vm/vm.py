@@ -16,6 +16,7 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from .apt import Apt
+from .canutils import ensure_can_utils
 from .common import (
     EXIT_INTERRUPTED,
     EXIT_TIMEOUT,
@@ -146,6 +147,7 @@ def run_vm(
         kernel = ensure_kernel(cache, apt)
         busybox = ensure_busybox(cache, apt)
         initrd = ensure_initramfs(cache, kernel, busybox)
+        can_utils = ensure_can_utils(cache, apt)
     prep = time.monotonic() - t0
     qver = run([qemu, "--version"]).stdout.splitlines()[0].strip()
     image = Path(kernel_override).absolute() if kernel_override else kernel.image
@@ -158,7 +160,7 @@ def run_vm(
     rundir = make_rundir(cache)
     try:
         cwd = os.getcwd()
-        write_guest_script(rundir, cwd, python, venv, pytest_args)
+        write_guest_script(rundir, cwd, python, venv, pytest_args, tools=[str(can_utils)])
         cmd = qemu_command(qemu, image, initrd, rundir)
         say(
             f"running in the guest: {shlex.join([python, '-m', 'pytest', *pytest_args])} "
