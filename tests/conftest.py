@@ -23,6 +23,20 @@ STALL_TOLERANT = ["--set", "drive.watchdog_periods=2000", "--set", "runtime.max_
                   "--set", "drive.velocity_limit=1000", "--set", "drive.position_limits=[-1000, 1000]"]
 
 
+def seq_of(fid: int, data: bytes) -> int | None:
+    """The seq a cyclic frame carries (commands, encoders and F/T frames), else None."""
+    from tdc_hil.wire.frames import Function, classify
+
+    entry = classify(fid)
+    if entry is None or len(data) != 8:
+        return None
+    if entry[0] in (Function.TORQUE_CMD, Function.ENCODER):
+        return int.from_bytes(data[4:6], "little")
+    if entry[0] in (Function.FT_FORCE, Function.FT_TORQUE):
+        return int.from_bytes(data[6:8], "little")
+    return None
+
+
 def multicast_group(worker: str = "") -> str:
     """A multicast group per test process, so parallel or leftover runs never share a bus."""
     n = (os.getpid() % 200) + 10

@@ -12,7 +12,7 @@ from datetime import datetime
 from pathlib import Path
 
 import pytest
-from conftest import ROOT, S4, assert_one_line_error, cli, cli_json
+from conftest import ROOT, S4, assert_one_line_error, cli, cli_json, seq_of
 from test_busload import canframelen_exact
 
 from tdc_hil.config.files import load_experiment
@@ -25,18 +25,6 @@ from tdc_hil.wire.frames import Codec, Function, classify
 from tdc_hil.wire.ports import BusSpec, is_virtual, parse_bus_spec
 
 UDP = "udp_multicast:239.74.163.7"
-
-
-def seq_of(fid: int, data: bytes) -> int | None:
-    """The seq a cyclic frame carries (commands, encoders and F/T frames), else None."""
-    entry = classify(fid)
-    if entry is None or len(data) != 8:
-        return None
-    if entry[0] in (Function.TORQUE_CMD, Function.ENCODER):
-        return int.from_bytes(data[4:6], "little")
-    if entry[0] in (Function.FT_FORCE, Function.FT_TORQUE):
-        return int.from_bytes(data[6:8], "little")
-    return None
 
 
 @pytest.fixture(scope="module")

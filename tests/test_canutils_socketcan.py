@@ -19,7 +19,7 @@ from pathlib import Path
 import can
 import cantools
 import pytest
-from conftest import CAN_CHANNEL, IN_VM, ROOT, S4, cli, cli_json, socketcan_skip_reason
+from conftest import CAN_CHANNEL, IN_VM, ROOT, S4, cli, cli_json, seq_of, socketcan_skip_reason
 
 from tdc_hil.logs.reader import read_log
 from tdc_hil.wire.busload import frame_bits
@@ -56,18 +56,6 @@ def can_utils_capture(tmp: Path, busload: bool = False) -> Iterator[dict[str, Pa
         for p in procs:
             _, err = p.communicate(timeout=30)
             assert p.returncode in (0, 1, -signal.SIGINT, 130), err
-
-
-def seq_of(fid: int, data: bytes) -> int | None:
-    """The seq of a cyclic frame (command, encoder, F/T), else None."""
-    entry = classify(fid)
-    if entry is None or len(data) != 8:
-        return None
-    if entry[0] in (Function.TORQUE_CMD, Function.ENCODER):
-        return int.from_bytes(data[4:6], "little")
-    if entry[0] in (Function.FT_FORCE, Function.FT_TORQUE):
-        return int.from_bytes(data[6:8], "little")
-    return None
 
 
 def candump_frames(path: Path) -> list[tuple[int, bytes, float]]:
