@@ -16,6 +16,7 @@ import time
 from pathlib import Path
 from typing import Any
 
+from benchmarks.__main__ import TIMING_RUN_LIMITS
 from tdc_hil.host.procfs import children, cmdline, rss_kib
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -39,9 +40,11 @@ def main(argv: list[str] | None = None) -> int:
 
     out_dir = args.out or tempfile.mkdtemp(prefix="tdc-hil-soak-")
     seconds = args.minutes * 60.0
+    # the trips widened as in the benchmark's timing runs: a host stall of a second (seen here) makes the
+    # law run the arm away, and the drive's overspeed trip would end the soak whose memory is measured
     cmd = [sys.executable, "-m", "tdc_hil", "run", "-e", str(S4), "-c", args.controller, "--bus", args.bus,
-           "--mode", "realtime", "--set", f"experiment.duration={seconds}", "--set", "drive.watchdog_periods=1000",
-           "--set", "runtime.max_missed_replies=100000", "--out", out_dir, "--json"]
+           "--mode", "realtime", "--set", f"experiment.duration={seconds}", *TIMING_RUN_LIMITS,
+           "--out", out_dir, "--json"]
     # on a terminal the run shows its progress bar there (ticks, time left, worst lateness, lost replies)
     on_terminal = sys.stderr.isatty()
     if on_terminal:
@@ -61,6 +64,11 @@ def main(argv: list[str] | None = None) -> int:
     if proc.returncode != 0:
         if stderr:
             print(stderr, file=sys.stderr)
+        good = [s for s in samples if s["controller_kib"] and s["drive_kib"]]
+        if good:   # what a soak that failed safe still measured: its memory until then
+            print(f"soak ended after {good[-1]['t_s']} s: RSS controller {good[0]['controller_kib']} -> "
+                  f"{good[-1]['controller_kib']} KiB, drive {good[0]['drive_kib']} -> {good[-1]['drive_kib']} KiB; "
+                  f"the log in {out_dir} (tdc-hil info)", file=sys.stderr)
         return proc.returncode
     run = json.loads(stdout)["runs"][0]
     good = [s for s in samples if s["controller_kib"] and s["drive_kib"]]
