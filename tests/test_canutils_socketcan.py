@@ -107,7 +107,7 @@ def test_canbusload_counts_the_bits_we_count_and_bus_load_pct_is_them_over_the_r
     # bus_load_pct: every frame's exact bits from the first tick's command to the last tick's replies,
     # over the run's simulated time (lockstep)
     run = captured["run"]
-    seqs = read_log(run["mcap"]).ticks["seq"]
+    seqs = read_log(run["mcap"]).column("seq")
     first, last = int(seqs[0]), int(seqs[-1])
     start = next(i for i, (fid, data, _) in enumerate(dumped) if fid == 0x201 and seq_of(fid, data) == first)
     end = max(i for i, (fid, data, _) in enumerate(dumped) if fid != 0x201 and seq_of(fid, data) == last)
