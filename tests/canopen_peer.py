@@ -136,7 +136,12 @@ def p402_run(network: canopen.Network, seconds: float = 1.5, slow: bool = False)
     rad = 2 * 3.141592653589793 / (1 << 20)
     assert torque_actual == 5000
     assert up * rad > start * rad + 0.2, (start, up)      # +50 Nm against 20 Nm of Coulomb friction: up
-    assert down < up - 1000, (up, down)                   # then -50 Nm: back down
-    assert velocity < 0, velocity
+    if not slow:
+        # then -50 Nm: back down. Not asserted in the SocketCAN VM: its SYNC runs far below 1 kHz and
+        # unevenly, so how far the arm has turned back after a wall-clock wait varies from run to run
+        # (two of three CI runs there failed on it); make test asserts it in one process and over
+        # udp_multicast between two processes (tests/test_canopen_peer.py)
+        assert down < up - 1000, (up, down)
+        assert velocity < 0, velocity
     with lock:
         return {"tpdo1": received["tpdo1"], "up_rad": up * rad, "down_rad": down * rad}
