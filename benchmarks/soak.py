@@ -61,17 +61,16 @@ def main(argv: list[str] | None = None) -> int:
         samples.append({"t_s": round(time.monotonic() - t0, 1), "controller_kib": rss_kib(proc.pid),
                         "drive_kib": rss_kib(drive) if drive else None})
     stdout, stderr = proc.communicate()
+    good = [s for s in samples if s["controller_kib"] and s["drive_kib"]]
     if proc.returncode != 0:
         if stderr:
             print(stderr, file=sys.stderr)
-        good = [s for s in samples if s["controller_kib"] and s["drive_kib"]]
         if good:   # what a soak that failed safe still measured: its memory until then
             print(f"soak ended after {good[-1]['t_s']} s: RSS controller {good[0]['controller_kib']} -> "
                   f"{good[-1]['controller_kib']} KiB, drive {good[0]['drive_kib']} -> {good[-1]['drive_kib']} KiB; "
                   f"the log in {out_dir} (tdc-hil info)", file=sys.stderr)
         return proc.returncode
     run = json.loads(stdout)["runs"][0]
-    good = [s for s in samples if s["controller_kib"] and s["drive_kib"]]
     t = run["timing"]
     # the log as tdc-hil info reads it back: every tick run is in the file
     info = json.loads(subprocess.run([sys.executable, "-m", "tdc_hil", "info", run["mcap"], "--json"], cwd=ROOT,
