@@ -17,6 +17,7 @@ import time
 from pathlib import Path
 
 import pytest
+import yaml
 from conftest import ROOT, S4, STALL_TOLERANT, assert_one_line_error, cli, cli_json
 
 from tdc_hil.cli import main as tdc_hil_main
@@ -25,6 +26,11 @@ from tdc_hil.logs.reader import read_log
 
 PY = sys.executable
 UDP = "udp_multicast:239.74.163.13"
+# a stall of this shared host of up to 250 ms is not the fault a test provokes
+HOST_STALLS = ["--set", "drive.watchdog_periods=250", "--set", "runtime.max_missed_replies=250"]
+# waits (up to 100 s) until the drive answers with its torque on: a loaded host can take longer than
+# any fixed sleep to start a run, and a drive stopped before it has opened the bus is another fault
+TICKING = f"{PY} tests/bus_listener.py {UDP} 100 --until-ticking"
 
 
 def _sh(script: str, timeout: float = 120, fresh: bool = False,  # type: ignore[no-untyped-def]
@@ -60,26 +66,37 @@ def test_the_bus_going_away_mid_run_is_a_fault_on_both_sides(tmp_path: Path) -> 
 # ------------------------------------------------------------------------------- a hung drive
 @pytest.mark.multiprocess
 def test_a_drive_that_hangs_for_good_is_declared_lost_and_the_bench_exits(tmp_path: Path) -> None:
+    """The drive (spawned by the run) stopped for good 1 s after it first answered: declared lost,
+    terminated, killed. The run tolerates 250 missed replies, not 10, so that a stall of this shared host
+    before the stop (CI saw one end a run at t=0.095 s) does not end the run before the fault provoked."""
     script = (f"{PY} -m tdc_hil run -e {S4} -c pid --bus {UDP} --mode realtime --set experiment.duration=20 "
-              f"--no-log & R=$!; sleep 3; D=$(pgrep -f '^{PY} -m firmware_sim --bus {UDP}'); kill -STOP $D; "
+              f"{shlex.join(HOST_STALLS)} --no-log & R=$!; {TICKING} || echo NOT_TICKING; sleep 1; "
+              f"D=$(pgrep -f '^{PY} -m firmware_sim --bus {UDP}'); kill -STOP $D; "
               f"T0=$(date +%s); wait $R; S=$?; echo TOOK=$(( $(date +%s) - T0 )); "
               f"if kill -0 $D 2>/dev/null; then echo DRIVE=alive; else echo DRIVE=gone; fi; exit $S")
     proc = _sh(script)
     line = assert_one_line_error(proc, 1)
     assert "drive node 1 lost" in line
     took = int(proc.stdout.split("TOOK=")[1].split()[0])
-    assert took <= 10, proc.stdout                        # lost within 10 ms, then terminated, then killed
+    assert took <= 10, proc.stdout                        # lost within 250 ms, then terminated, then killed
     assert "DRIVE=gone" in proc.stdout
 
 
 @pytest.mark.multiprocess
 def test_a_drive_stopped_then_continued_has_faulted_itself_and_applies_no_old_torque(tmp_path: Path) -> None:
-    """An external drive (not ours to kill) stopped for 2 s under a realtime run: the bench declares it
-    lost and ends; continued, the drive finds its watchdog expired, faults, and the torque stays off."""
+    """An external drive (not ours to kill) stopped under a realtime run, 1 s after it first answered: the
+    bench declares it lost and ends; continued, the drive finds its watchdog expired, faults, and the torque stays off.
+    Both ends tolerate 250 ms of silence (the drive's watchdog, the run's missed replies), not 100 and 10,
+    so that a stall of this shared host before the stop does not end the run first."""
     listen = tmp_path / "heard.json"
-    script = (f"{PY} -m firmware_sim --bus {UDP} --plant {S4} --mode realtime 2> {tmp_path}/drive.txt & D=$!; "
-              f"sleep 2; {PY} -m tdc_hil run -e {S4} -c pid --bus {UDP} --drive external "
-              f"--set experiment.duration=20 --no-log 2> {tmp_path}/run.txt & R=$!; sleep 3; kill -STOP $D; "
+    plant = tmp_path / "plant.yaml"
+    exp = yaml.safe_load(S4.read_text())
+    exp["drive"]["watchdog_periods"] = 250
+    plant.write_text(yaml.safe_dump(exp))
+    script = (f"{PY} -m firmware_sim --bus {UDP} --plant {plant} --mode realtime 2> {tmp_path}/drive.txt & D=$!; "
+              f"sleep 2; {PY} -m tdc_hil run -e {plant} -c pid --bus {UDP} --drive external "
+              f"--set experiment.duration=20 {shlex.join(HOST_STALLS)} --no-log 2> {tmp_path}/run.txt & R=$!; "
+              f"{TICKING} || echo NOT_TICKING; sleep 1; kill -STOP $D; "
               f"wait $R; echo RUN=$?; sleep 1.5; {PY} tests/bus_listener.py {UDP} 1.5 > {listen} & L=$!; "
               f"sleep 0.2; kill -CONT $D; wait $L; kill $D; wait $D")
     script = script.replace(f"{PY} tests/bus_listener.py {UDP} 1.5 > {listen}", f"{PY} tests/bus_listener.py {UDP} 1.5 {listen}")
@@ -87,7 +104,7 @@ def test_a_drive_stopped_then_continued_has_faulted_itself_and_applies_no_old_to
     assert "RUN=1" in proc.stdout, (proc.stdout, proc.stderr)
     said = (tmp_path / "run.txt").read_text()
     # lost while stopped; or, when this shared host stalled the drive's commands before the stop (its
-    # watchdog is 10 periods), faulted first: either way the run ended failing safe, exit 1
+    # watchdog is 250 periods here), faulted first: either way the run ended failing safe, exit 1
     assert "drive node 1 lost" in said or "drive node 1 faulted: WATCHDOG" in said, said
     heard = {"frames": [(fid, data) for _, fid, data in json.loads(listen.read_text())]}
     from tdc_hil.wire.frames import Codec, DriveFault, Encoder, FaultCode, Heartbeat
