@@ -63,7 +63,7 @@ from tdc_hil.wire.frames import (
     classify,
 )
 
-from .plant import FrictionArm
+from .links import build_plant
 from .sensors import EncoderModel, FtSensorModel
 
 ClockMode = Literal["realtime", "lockstep"]
@@ -136,15 +136,9 @@ class DriveNode:
         self.sensor_node = d.ft_sensor.node_id
         self.codec = Codec(d.encoder_counts_per_rev)
         self.plant: Any
-        if isinstance(cfg.plant, Planar2Config):
-            from .planar_arm import Planar2Arm
-
-            self.plant = Planar2Arm(cfg.plant)
-            lever = 1.0
-        else:
-            self.plant = FrictionArm(cfg.plant)
-            lever = cfg.plant.length
+        self.plant, lever = build_plant(cfg.plant)
         self.axes = cfg.plant.joints
+        self._tip_sensor = not isinstance(cfg.plant, Planar2Config)   # n links: the sensor on the last tip
         self.nodes = [self.node + i for i in range(self.axes)]
         self.encoder = EncoderModel(self.codec)
         self.ft = FtSensorModel(d.ft_sensor, lever, cfg.seed)
@@ -445,6 +439,8 @@ class DriveNode:
         else:
             if self.axes == 1:
                 force, moment = self.ft.read(self.plant.interaction_torque)
+            elif self._tip_sensor:
+                force, moment = self.ft.read(self.plant.tip_torque)
             else:
                 force, moment = self.ft.read_tool(self.plant.end_effector_force, self.plant.tool_angle)
             counts = self._last_counts = [self.encoder.read(pos) for pos in positions]

@@ -89,3 +89,24 @@ def test_compare_trees_measures_both_checkouts(tmp_path: Path) -> None:
     for side in ("old", "new"):
         assert len(r[side]["rates"]) == 2 and all(100 < x < 1e6 for x in r[side]["rates"])
         assert 0 < r[side]["cpu_us_min"] <= r[side]["cpu_us_median"] < 10_000
+
+
+def test_the_cost_of_an_axis_is_measured_for_1_2_4_6_axes(tmp_path: Path) -> None:
+    """benchmarks.axes: every figure measured and sane for each axis count (not a target: the machine is
+    shared), the bus load linear in the axes, the classic bus full past two, the figure drawn."""
+    out, png = tmp_path / "axes.json", tmp_path / "axes.png"
+    proc = subprocess.run([sys.executable, "-m", "benchmarks.axes", "--quick", "--seconds", "0.5", "--json", str(out),
+                           "--figure", str(png)], cwd=ROOT, capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 0, proc.stderr
+    r = json.loads(out.read_text())
+    loads = []
+    for n in ("1", "2", "4", "6"):
+        a = r["axes"][n]
+        lock, rt = a["lockstep_embedded"], a["realtime_udp_multicast"]
+        assert lock["ticks"] == 500 and 10 < lock["ticks_per_s"] < 1e6 and 0 < lock["cpu_us_per_tick"] < 1e5, lock
+        assert rt["ticks"] == 500 and 0 < rt["rtt_us"]["p50"] <= rt["rtt_us"]["p99"], rt
+        assert rt["cpu_us_per_tick"]["controller"] > 0 and rt["cpu_us_per_tick"]["drive"] > 0, rt
+        loads.append(a["bus_load_nominal_pct"])
+    assert loads == sorted(loads) and loads[1] < 100.0 < loads[2] and r["classic_saturates_at_axes"] == 4
+    assert png.stat().st_size > 10_000
+    assert "up to 2 axes; not 4" in proc.stdout

@@ -52,7 +52,7 @@ from tdc_hil.wire.canopen.emcy import EmcyCode
 from tdc_hil.wire.canopen.od import DriveParameters
 from tdc_hil.wire.frames import Codec, FaultCode
 
-from ..plant import FrictionArm
+from ..links import build_plant
 from ..sensors import EncoderModel, FtSensorModel
 from .axis import AxisNode
 from .dictionary import expect_int
@@ -104,15 +104,9 @@ class Cia402Drive:
         d = cfg.drive
         self.node = d.node_id
         self.plant: Any
-        if isinstance(cfg.plant, Planar2Config):
-            from ..planar_arm import Planar2Arm
-
-            self.plant = Planar2Arm(cfg.plant)
-            lever = 1.0
-        else:
-            self.plant = FrictionArm(cfg.plant)
-            lever = cfg.plant.length
+        self.plant, lever = build_plant(cfg.plant)
         self.joints = cfg.plant.joints
+        self._tip_sensor = not isinstance(cfg.plant, Planar2Config)   # n links: the sensor on the last tip
         self.period = 1.0 / cfg.rate_hz
         self.watchdog = d.watchdog_periods * self.period
         if mode == "lockstep":
@@ -281,6 +275,8 @@ class Cia402Drive:
             axis.update_actuals(self.encoder.read(pos), vel / rad_per_count, torque if on else 0.0)
         if self.joints == 1:
             force, moment = self.ft_model.read(self.plant.interaction_torque)
+        elif self._tip_sensor:
+            force, moment = self.ft_model.read(self.plant.tip_torque)
         else:
             force, moment = self.ft_model.read_tool(self.plant.end_effector_force, self.plant.tool_angle)
         self.ft.update(force, moment)

@@ -170,6 +170,12 @@ class PlantConfig:
     def joints(self) -> int:
         return 1
 
+    @property
+    def sensor_lever(self) -> float | None:
+        """The lever (m) the tip's F/T sensor turns a force into tau_s through (None: the sensor's
+        force is Cartesian, mapped by a Jacobian)."""
+        return self.length
+
 
 @dataclass(frozen=True)
 class ForceProfileConfig:
@@ -224,8 +230,43 @@ class Planar2Config:
         return 2
 
     @property
+    def sensor_lever(self) -> float | None:
+        return None
+
+    @property
     def breakaway(self) -> tuple[float, float]:
         return self.coulomb if self.stiction is None else self.stiction
+
+@dataclass(frozen=True)
+class LinksConfig:
+    """n joints, each the chapter's single link (eqs. 26-30) with parameters of its own, not coupled:
+    an n-axis bench, one drive node per joint, for what an axis costs on the bus and in the loop.
+
+    ``links[i]`` is joint i's link: the ``plant`` section of a single-link file (``kind`` may be left
+    out). One link is the chapter's arm itself, to the bit. The F/T sensor sits at the tip of the last
+    link. Motion tasks only: independent links have no Jacobian to map a measured end-effector force
+    to joint torques (the planar arm, ``kind: planar2``, has one).
+    """
+
+    kind: Literal["links"] = "links"
+    links: tuple[PlantConfig, ...] = (PlantConfig(),)
+
+    def __post_init__(self) -> None:
+        if not 1 <= len(self.links) <= len(range(1, 16)):
+            raise ValueError(f"links: 1 to 15 links (drive nodes 1-15), got {len(self.links)}")
+
+    @property
+    def joints(self) -> int:
+        return len(self.links)
+
+    @property
+    def sensor_lever(self) -> float | None:
+        return self.links[-1].length
+
+
+Plant = PlantConfig | Planar2Config | LinksConfig
+"""A plant section: one link (the default kind), the planar arm or n independent links."""
+
 
 # --------------------------------------------------------------------------------------- drive
 @dataclass(frozen=True)
@@ -564,7 +605,7 @@ class Experiment:
     """One experiment file, validated."""
 
     experiment: ExperimentInfo = ExperimentInfo()
-    plant: PlantConfig | Planar2Config = PlantConfig()
+    plant: PlantConfig | Planar2Config | LinksConfig = PlantConfig()
     drive: DriveConfig = DriveConfig()
     trajectory: TrajectoryConfig = Eq33Trajectory()
     controllers: ControllersConfig = ControllersConfig()
@@ -609,7 +650,7 @@ class Experiment:
 class DrivePlantFile:
     """What ``python -m firmware_sim --plant FILE`` reads: the plant and drive sections (and a seed)."""
 
-    plant: PlantConfig | Planar2Config = PlantConfig()
+    plant: PlantConfig | Planar2Config | LinksConfig = PlantConfig()
     drive: DriveConfig = DriveConfig()
     seed: int = 1
     rate_hz: float = field(default=1000.0, metadata=_m("the controller's rate (for the watchdog)", "Hz", gt=0))

@@ -71,6 +71,9 @@ def make_law(name: str, exp: Experiment) -> ControlLaw:
     lengths = getattr(exp.plant, "link_lengths", None)
     if name in CARTESIAN_CONTROLLERS and (joints != 2 or lengths is None):
         raise ConfigError(f"controllers.{name}: a Cartesian law needs the planar arm (plant.kind: planar2)")
+    if joints > 1 and exp.plant.sensor_lever is not None and exp.experiment.task == "impedance":
+        raise ConfigError(f"controllers.{name}: an impedance task on {joints} independent links (plant.kind: "
+                          "links) has no Jacobian for the end-effector force; use a motion task or kind: planar2")
     cfg = exp.controller(name)
     trajectory = _trajectory_for(name, exp, joints)
     try:

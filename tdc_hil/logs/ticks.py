@@ -7,6 +7,7 @@ A row is flat float64s: the common fields, then the law's own terms (``ControlLa
   interaction_torque, error, lateness, rtt, stale, seq``;
 * n joints: ``tick, t, theta_1..n, torque_1..n, force_x, force_y, error, lateness, rtt, stale, seq``
   (``error`` is the tracking error's norm, ``force_*`` the measured end-effector force in the base
+  frame, or for n independent links the force the sensor at the last link's tip measures, in its own
   frame; the law's terms carry its desired values and estimates per joint).
 
 Units: rad, rad/s, rad/s^2, Nm, N, seconds (``lateness`` and ``rtt`` too; ``rtt`` is NaN when the

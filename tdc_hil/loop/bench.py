@@ -303,12 +303,16 @@ def _run(exp: Experiment, law: ControlLaw, link: Link, mode: Mode, handle: Drive
     cpu_per_tick = CpuPerTick(round(cpu / ticks * 1e6, 2), per_tick[0] if other else None, per_tick[1])
     timing = timing_of(record.figures, record.ended - record.started, exp.period, mode == "realtime",
                        frames["late_replies"], record.lost_while_stalled)
+    load = bus_load(meter, n, exp.experiment.rate_hz, mode, record.ended - record.started)
+    if load.nominal_pct > 100.0:
+        notes.append(f"the run's frame set needs {load.nominal_pct:.1f} % of a 1 Mbit/s classic CAN bus at "
+                     f"{exp.experiment.rate_hz:g} Hz: a real bus would not carry it (vcan and udp_multicast "
+                     "have no bitrate); split the axes over several buses or lower the rate")
     return RunResult(
         controller=law.name, experiment=exp.experiment.name, mode=mode, bus=bus, ticks=n,
         tracking=record.figures.abs_error,
         timing=dataclasses.replace(timing, cpu_us_per_tick=cpu_per_tick),
-        bus_load=bus_load(meter, n, exp.experiment.rate_hz, mode, record.ended - record.started),
-        frames=frames, drive_pid=handle.pid, fault=record.fault), node
+        bus_load=load, frames=frames, drive_pid=handle.pid, fault=record.fault), node
 
 
 def bus_load(meter: BusLoadMeter, ticks: int, rate_hz: float, mode: Mode, wall: float) -> BusLoad:

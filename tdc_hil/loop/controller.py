@@ -22,7 +22,7 @@ from dataclasses import dataclass
 from operator import attrgetter
 from typing import Literal, Protocol
 
-from tdc_hil.config.experiment import Experiment, PlantConfig
+from tdc_hil.config.experiment import Experiment
 from tdc_hil.errors import BusFailure, LogFailure
 from tdc_hil.host import rt
 from tdc_hil.laws.base import ControlLaw, all_finite
@@ -74,7 +74,9 @@ class ControllerNode:
         self.joints = exp.plant.joints
         self.layout = TickLayout.for_law(law, self.joints)
         self.fields = self.layout.fields
-        self.lever_arm = exp.plant.length if isinstance(exp.plant, PlantConfig) else 1.0
+        lever = exp.plant.sensor_lever
+        self.lever_arm = 1.0 if lever is None else lever
+        self.cartesian_force = lever is None      # the planar arm's sensor: a force, by its Jacobian
         self.notes: list[str] = []
         self.idle_work: list[Callable[[], None]] = []
         """Called after a tick's work is done: every tick in realtime (before the wait for the next
@@ -100,7 +102,7 @@ class ControllerNode:
         # no sink (--no-log, the tuner's and the studies' runs): the summary needs the error, not the row
         rows = not isinstance(self.sink, NullSink)
         error_of = attrgetter("error" if self.joints == 1 else "error_norm")
-        measure = MeasurementSource(self.joints, self.lever_arm)
+        measure = MeasurementSource(self.joints, self.lever_arm, cartesian=self.cartesian_force)
         sink = self.sink
         idle = (*self.idle_work, figures.fold)
         fault: str | None = None
