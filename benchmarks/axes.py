@@ -7,7 +7,8 @@ For 1, 2, 4 and 6 independent axes (``configs/experiments/links{n}.yaml``, TDCIV
 * lockstep on the embedded bench (one process): ticks per second (median of three runs) and the
   CPU time per tick;
 * realtime over udp_multicast (controller and drive in two processes): rtt and lateness percentiles,
-  missed deadlines, lost replies, the CPU time per tick of each process;
+  missed deadlines, lost replies, the CPU time per tick of each process (the controller's includes
+  its spin to each deadline);
 * the bus load of the frame set on a 1 Mbit/s classic CAN bus, and the first axis count it does not
   carry at 1 kHz.
 
@@ -134,6 +135,8 @@ def figure(r: dict[str, Any], path: str) -> None:
             ax.plot(AXES, [float("nan") if y is None else y for y in ys], marker="o", label=label)
         if title.startswith("bus load"):
             ax.axhline(100.0, color="k", lw=0.8, ls="--", label="a full bus")
+        if title.startswith(("realtime rtt", "realtime lateness")):
+            ax.set_yscale("log")          # microseconds to the seconds of a loop that fell behind
         ax.set_title(title, fontsize=9)
         ax.set_xlabel("axes")
         ax.set_xticks(AXES)

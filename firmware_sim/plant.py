@@ -36,6 +36,7 @@ The plant is pure: it knows nothing of buses or clocks; :meth:`advance` is told 
 from __future__ import annotations
 
 import math
+from abc import ABC, abstractmethod
 from typing import Any
 
 from tdc_hil.config.experiment import PlantConfig, PushConfig
@@ -66,7 +67,7 @@ def substeps(duration: float, substep: float) -> tuple[int, float]:
     return n, duration / n
 
 
-class SubsteppedPlant:
+class SubsteppedPlant(ABC):
     """What every plant's ``advance`` shares: the torque held for ``duration`` seconds, integrated in
     equal substeps of at most ``substep``; with the holding brake engaged (drive disabled or faulted)
     the joints do not move. A plant gives ``_braked()`` (its state at rest under the brake) and
@@ -85,11 +86,13 @@ class SubsteppedPlant:
         n, h = substeps(duration, self.substep)
         self._integrate(torque, n, h)
 
+    @abstractmethod
     def _braked(self) -> None:
-        raise NotImplementedError
+        """The state at rest under the brake (velocities and accelerations zero, the tip's torques)."""
 
+    @abstractmethod
     def _integrate(self, torque: Any, n: int, h: float) -> None:
-        raise NotImplementedError
+        """``n`` substeps of ``h`` seconds with ``torque`` held."""
 
 
 class FrictionArm(SubsteppedPlant):

@@ -143,6 +143,7 @@ def cmd_replay(args: argparse.Namespace) -> int:
     with StopFlag() as stop:
         result = replay_to_bus(args.log, args.bus, speed=args.speed, loop=args.loop, direction=args.direction,
                                allow_hardware=args.allow_hardware, stop_requested=stop,
+                               realtime_priority=args.realtime_priority,
                                say=lambda text: print(f"tdc-hil: {text}", file=sys.stderr))
     if args.json:
         print(json.dumps(result, indent=2))
@@ -329,6 +330,8 @@ def build_parser() -> ArgumentParser:
     p.add_argument("--direction", choices=("tx", "rx", "both"), default="tx",
                    help="tx (default): the controller's commands; rx: what the drive and sensor sent; both")
     p.add_argument("--allow-hardware", action="store_true", help="allow a non-virtual interface")
+    p.add_argument("--realtime-priority", type=int, choices=range(0, 100), default=50, metavar="0-99",
+                   help="onto a bus: SCHED_FIFO priority where permitted, for the pace (0: off; default 50)")
     p.add_argument("--offline", action="store_true", help="feed the recorded measurements through a law")
     p.add_argument("--controller", "-c", help="offline: another law than the recorded one")
     p.add_argument("--set", action="append", metavar="KEY=VALUE", help="offline: override recorded settings")

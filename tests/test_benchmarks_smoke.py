@@ -110,3 +110,22 @@ def test_the_cost_of_an_axis_is_measured_for_1_2_4_6_axes(tmp_path: Path) -> Non
     assert loads == sorted(loads) and loads[1] < 100.0 < loads[2] and r["classic_saturates_at_axes"] == 4
     assert png.stat().st_size > 10_000
     assert "up to 2 axes; not 4" in proc.stdout
+
+
+def test_replay_timing_measures_both_replayers(tmp_path: Path) -> None:
+    """benchmarks.replay_timing on a 1 s realtime run: tdc-hil's replay and python-can's can.player of
+    the same frames (exported as BLF) captured by a third process; each captured frame matched to its
+    recorded one, the offset errors measured (figures sane, not a target: the machine is shared)."""
+    out = tmp_path / "replay.json"
+    proc = subprocess.run([sys.executable, "-m", "benchmarks.replay_timing", "--seconds", "1", "--json", str(out)],
+                          cwd=ROOT, capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 0, proc.stderr
+    r = json.loads(out.read_text())
+    assert r["recorded_frames"] > 4000                      # 1000 ticks of 4 frames, and the heartbeats
+    for name in ("tdc_hil_replay", "tdc_hil_replay_no_fifo", "can_player"):
+        e = r[name]
+        assert e["matched"] >= 0.95 * r["recorded_frames"], (name, e)
+        a = e["about_median_us"]
+        assert 0 <= a["p50"] <= a["p99"] <= a["max"] and 0 <= e["within_100us_pct"] <= 100, (name, e)
+    assert r["tdc_hil_replay"]["own_lateness_us"]["p50"] is not None
+    assert "tdc_hil_replay" in proc.stdout and "can_player" in proc.stdout

@@ -137,9 +137,10 @@ def test_four_axes_realtime_over_udp_multicast(tmp_path: Path) -> None:
     assert proc.returncode == 0, proc.stderr
     run = json.loads(proc.stdout)["runs"][0]
     assert run["ticks"] == 2000 and run["mode"] == "realtime"
-    # every tick answered by all four nodes, or counted lost (no tracking figure: on this shared host
-    # a stall of the drive's process hands the laws whatever it hands them)
-    assert run["frames"]["replies"] >= run["ticks"] - run["timing"]["lost_replies"], run
+    # every tick answered by all four nodes in time, or late, or counted lost (no tracking figure: on
+    # this shared host a stall of the drive's process hands the laws whatever it hands them)
+    t = run["timing"]
+    assert run["frames"]["replies"] + t["late_replies"] + t["lost_replies"] >= run["ticks"], run
     assert run["frames"]["bad_frames"] == 0 and run["frames"]["id_conflicts"] == 0, run["frames"]
 
 

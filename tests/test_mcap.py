@@ -122,6 +122,31 @@ def test_replay_onto_a_virtual_bus_keeps_the_timing(logs: dict[str, str]) -> Non
     assert out["lateness_us"]["p50"] is not None
 
 
+def test_replay_paces_at_sched_fifo_and_gives_the_scheduling_back(logs: dict[str, str]) -> None:
+    """The send loop runs at SCHED_FIFO where permitted (a note says so where not) and the process's
+    scheduling is what it was afterwards (the API's caller, a notebook, goes on)."""
+    from tdc_hil.host import rt
+    from tdc_hil.logs.replay import replay_to_bus
+
+    before = rt.current_scheduling()
+    policies: list[int] = []
+    said: list[str] = []
+
+    def probe() -> bool:       # called after each frame sent
+        policies.append(os.sched_getscheduler(0))
+        return len(policies) >= 200
+
+    out = replay_to_bus(logs["pid"], "virtual:replay-pace", listen=0, stop_requested=probe, say=said.append)
+    assert out["frames_sent"] == 200 and out["lateness_us"]["p50"] is not None
+    assert rt.current_scheduling() == before
+    if not any("SCHED_FIFO" in s and "not permitted" in s for s in said):
+        assert set(policies) == {os.SCHED_FIFO}, said
+    off: list[int] = []
+    replay_to_bus(logs["pid"], "virtual:replay-pace", listen=0, realtime_priority=0,
+                  stop_requested=lambda: off.append(os.sched_getscheduler(0)) or len(off) >= 10)
+    assert set(off) == {before.policy}
+
+
 def test_replay_refuses_hardware_without_allow_hardware(logs: dict[str, str]) -> None:
     line = assert_one_line_error(cli("replay", logs["pid"], "--bus", "can0"))
     assert "--allow-hardware" in line

@@ -24,6 +24,7 @@ from tdc_hil.config.experiment import CONTROLLER_NAMES
 from tdc_hil.config.files import experiment_from_dict
 from tdc_hil.config.paths import apply_overrides, parse_override
 from tdc_hil.errors import LogFileError, UserError
+from tdc_hil.host import rt
 from tdc_hil.laws import Measurement, make_law
 from tdc_hil.logs import ticks
 from tdc_hil.logs.metrics import error_metrics, percentiles_us
@@ -81,6 +82,8 @@ def replay_offline(path: str, controller: str | None = None, overrides: list[str
 
 
 LISTEN_S = 0.3
+REPLAY_PRIORITY = 50
+"""SCHED_FIFO priority of a replay onto a bus (the controller's loop runs at 50 too)."""
 """How long replay listens before it sends: three heartbeat intervals of a tdc-hil node."""
 
 
@@ -116,13 +119,19 @@ def nodes_answering(port: Port, ids: set[int], seconds: float) -> dict[int, str]
 
 def replay_to_bus(path: str, bus_text: str, *, speed: float = 1.0, loop: bool = False, direction: str = "tx",
                   allow_hardware: bool = False, stop_requested: Callable[[], bool] = lambda: False,
-                  max_loops: int | None = None, listen: float = LISTEN_S,
+                  max_loops: int | None = None, listen: float = LISTEN_S, realtime_priority: int = REPLAY_PRIORITY,
                   say: Callable[[str], None] = lambda text: None) -> dict[str, Any]:
     """The frames of one direction of a log back onto a bus at their recorded pace.
 
     ``tx`` (the default) sends what the controller sent, ``rx`` what the drive and the sensor sent,
     ``both`` everything. Before sending it listens for ``listen`` seconds and refuses to impersonate
-    a node that is answering on the bus (one line naming it); ``say`` is told what is sent."""
+    a node that is answering on the bus (one line naming it); ``say`` is told what is sent.
+
+    Pace: each frame is sent at its recorded offset from the first, by a sleep to 0.3 ms before it
+    and a spin the rest of the way, at SCHED_FIFO ``realtime_priority`` where permitted (0: not), with
+    memory locked and the garbage collector held, as the controller's loop runs: a process at normal
+    priority on a busy host wakes late by whatever the scheduler gives the others. The process's
+    scheduling is restored afterwards. ``lateness_us`` is how late each frame was handed to the bus."""
     if speed <= 0 or not math.isfinite(speed):
         raise UserError(f"--speed must be a positive number, got {speed}")
     if direction not in ("tx", "rx", "both"):
@@ -145,7 +154,7 @@ def replay_to_bus(path: str, bus_text: str, *, speed: float = 1.0, loop: bool = 
     ids = {fid for fid, _ in items}
     port = open_bus(spec)
     lateness: list[float] = []
-    sent = loops = 0
+    scheduling = rt.current_scheduling()
     try:
         if listen > 0:
             answering = nodes_answering(port, ids, listen)
@@ -154,6 +163,22 @@ def replay_to_bus(path: str, bus_text: str, *, speed: float = 1.0, loop: bool = 
                                 f"{'; '.join(answering.values())} (replay the other --direction, or stop it)")
         say(f"replaying {len(items)} {direction} frames of {path} onto {spec} at {speed:g}x: "
             f"{', '.join(frame_names(ids))}")
+        for note in rt.setup_realtime(realtime_priority, None):
+            say(f"note: {note}")
+        sent, loops = _send_paced(port, items, offsets, loop, stop_requested, max_loops, lateness)
+    finally:
+        rt.restore_scheduling(scheduling)
+        port.close()
+    return {"mcap": path, "bus": str(spec), "direction": direction, "speed": speed, "frames_sent": sent,
+            "ids": frame_names(ids), "loops": loops, "lateness_us": percentiles_us(lateness),
+            "duration_s": round(offsets[-1] if offsets else 0.0, 6)}
+
+
+def _send_paced(port: Port, items: list[tuple[int, bytes]], offsets: list[float], loop: bool,
+                stop_requested: Callable[[], bool], max_loops: int | None, lateness: list[float]) -> tuple[int, int]:
+    """The send loop of :func:`replay_to_bus`: (frames sent, passes)."""
+    sent = loops = 0
+    with rt.gc_held():
         while True:
             start = time.perf_counter() + 0.005
             for (fid, data), off in zip(items, offsets, strict=True):
@@ -170,9 +195,4 @@ def replay_to_bus(path: str, bus_text: str, *, speed: float = 1.0, loop: bool = 
                     break
             loops += 1
             if not loop or stop_requested() or (max_loops is not None and loops >= max_loops):
-                break
-    finally:
-        port.close()
-    return {"mcap": path, "bus": str(spec), "direction": direction, "speed": speed, "frames_sent": sent,
-            "ids": frame_names(ids), "loops": loops, "lateness_us": percentiles_us(lateness),
-            "duration_s": round(offsets[-1] if offsets else 0.0, 6)}
+                return sent, loops
