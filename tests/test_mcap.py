@@ -104,6 +104,18 @@ def test_info(logs: dict[str, str]) -> None:
     assert info["topics"] == {"/tdc_hil/tick": 6000, "/can/frames": info["frames"]["tx"] + info["frames"]["rx"]}
     text = cli("info", logs["pid"]).stdout
     assert "6000 of 6000" in text and "paper_s4" in text
+    # info counts the frames without decoding them (a day-long log's dicts would not fit in memory);
+    # the counts are mcap's own reader's
+    f, reader = plain_reader(logs["pid"])
+    with f:
+        seen = {"tx": 0, "rx": 0}
+        for m in reader.iter_decoded_messages(topics=["/can/frames"]):
+            seen[m.decoded_message.header.frame_id] += 1
+    assert info["frames"] == seen and seen["tx"] > 6000 and seen["rx"] > 3 * 6000
+    from tdc_hil.logs.reader import read_log
+
+    full = read_log(logs["pid"], frames=True)
+    assert full.frame_counts == seen == {d: sum(1 for x in full.frames if x["direction"] == d) for d in seen}
 
 
 def test_offline_replay_reproduces_the_torques_bit_for_bit(logs: dict[str, str]) -> None:

@@ -13,7 +13,7 @@ from tdc_hil.logs.writer import FRAMES_TOPIC, TICK_TOPIC
 
 
 def log_info(path: str) -> dict[str, Any]:
-    log = read_log(path, frames=True)
+    log = read_log(path, frames=False)     # counts only: a dict per frame took 3.8 GB for a 403 MB log
     run = log.run
     ticks = log.ticks.shape[0]
     t = log.column(tick.TIME) if ticks else np.zeros(0)
@@ -41,9 +41,8 @@ def log_info(path: str) -> dict[str, Any]:
         "ticks_missing": log.missing_ticks(),
         "chunks_skipped": log.damage.chunks_skipped if log.damage else 0,
         "fault": log.fault,
-        "topics": {TICK_TOPIC: int(ticks), FRAMES_TOPIC: len(log.frames)},
-        "frames": {"tx": sum(1 for f in log.frames if f["direction"] == "tx"),
-                   "rx": sum(1 for f in log.frames if f["direction"] == "rx")},
+        "topics": {TICK_TOPIC: int(ticks), FRAMES_TOPIC: log.frame_counts["tx"] + log.frame_counts["rx"]},
+        "frames": dict(log.frame_counts),
         "timing": {
             "lateness_us": percentiles_us(lateness) if realtime else {"p50": None, "p99": None, "max": None},
             "rtt_us": percentiles_us(rtt),

@@ -14,7 +14,6 @@ from __future__ import annotations
 import io
 import json
 import mmap
-import struct
 from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -24,7 +23,7 @@ import numpy as np
 
 from tdc_hil.errors import LogFileError
 from tdc_hil.logs.ticks import TICK, TickLayout
-from tdc_hil.logs.writer import FRAMES_TOPIC, TICK_TOPIC, decode_frame_cdr
+from tdc_hil.logs.writer import FRAME_CDR_SIZE, FRAMES_TOPIC, TICK_TOPIC, decode_frame_cdr
 
 
 @dataclass
@@ -38,6 +37,9 @@ class RunLog:
     truncated: bool = False
     problem: str = ""
     damage: Damage | None = None
+    frame_counts: dict[str, int] = field(default_factory=lambda: {"tx": 0, "rx": 0})
+    """Frames by direction, counted whether or not ``frames`` were decoded (``read_log(frames=False)``
+    reads a day-long log's counts without a dict per frame)."""
 
     @property
     def run(self) -> dict[str, str]:
@@ -257,6 +259,7 @@ def read_log(path: str | Path, frames: bool = True) -> RunLog:
         ticks: list[bytes] = []
         times: list[int] = []
         frame_list: list[dict[str, Any]] = []
+        counts = {"tx": 0, "rx": 0}
         damage = Damage()
         try:
             for record in _records(buf, damage):
@@ -265,11 +268,18 @@ def read_log(path: str | Path, frames: bool = True) -> RunLog:
                     if topic == TICK_TOPIC:
                         ticks.append(record.data)
                         times.append(record.log_time)
-                    elif topic == FRAMES_TOPIC and frames:
-                        try:
-                            frame_list.append(decode_frame_cdr(record.data))
-                        except struct.error:
+                    elif topic == FRAMES_TOPIC:
+                        data = record.data
+                        if len(data) != FRAME_CDR_SIZE:
                             damage.note("a frame message that does not decode")
+                            continue
+                        direction = data[16:18].decode("ascii", "replace")   # the header's frame_id
+                        if direction not in counts:
+                            damage.note(f"a frame of direction {direction!r}")
+                            continue
+                        counts[direction] += 1
+                        if frames:
+                            frame_list.append(decode_frame_cdr(data))
                 elif isinstance(record, Channel):
                     channels[record.id] = record.topic
                 elif isinstance(record, Schema):
@@ -296,4 +306,4 @@ def read_log(path: str | Path, frames: bool = True) -> RunLog:
     table = np.frombuffer(b"".join(good), dtype="<f8").reshape(len(good), len(fields)) if good else \
         np.zeros((0, len(fields)))
     return RunLog(str(p), metadata, fields, table, np.asarray(times, dtype=np.int64), frame_list, truncated, problem,
-                  damage)
+                  damage, counts)

@@ -56,6 +56,7 @@ uint32 nanosec
 # CDR of can_msgs/Frame with a 2-character frame_id: header(sec, nanosec, len=3, "tx\0", pad),
 # id, is_rtr, is_extended, is_error, dlc, data[8]
 _FRAME_CDR = struct.Struct("<4siII3sxI???B8s")
+FRAME_CDR_SIZE = _FRAME_CDR.size    # every frame message's; its frame_id ("tx"/"rx") is at bytes 16-17
 EFF, RTR, ERR = 0x80000000, 0x40000000, 0x20000000
 
 # pipe records
