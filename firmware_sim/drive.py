@@ -145,6 +145,8 @@ class DriveNode:
         self.period = 1.0 / cfg.rate_hz
         self.cmd_axis = {int(Function.TORQUE_CMD) + n: i for i, n in enumerate(self.nodes)}
         self._set: list[TorqueCommand | None] = [None] * self.axes
+        self._set_seq: int | None = None         # the seq of the set being collected (None: empty)
+        self._set_missing = self.axes            # its commands still to come
         self.watchdog_timeout = d.watchdog_periods * self.period
         if mode == "lockstep":
             self.watchdog_timeout = max(self.watchdog_timeout, LOCKSTEP_WATCHDOG)
@@ -226,21 +228,29 @@ class DriveNode:
             self._collect(axis, cmd)
 
     def _collect(self, axis: int, cmd: TorqueCommand) -> None:
-        """Several axes: one tick is the set of commands with one seq, one per axis."""
-        current = next((c.seq for c in self._set if c is not None), None)
-        if current is not None and cmd.seq != current:
+        """Several axes: one tick is the set of commands with one seq, one per axis (a seq and a count
+        of what is missing, not a scan of the set: this runs for every axis every tick)."""
+        if self._set_seq is not None and cmd.seq != self._set_seq:
             # a newer tick began before the old set was complete: run the old one with the held torques
             self.counters.incomplete_sets += 1
             self.on_command(tuple(self._set))
-            self._set = [None] * self.axes
-        if self._set[axis] is not None:
+            self._new_set()
+        collected = self._set
+        if collected[axis] is not None:
             self.counters.stale_commands += 1
             return
-        self._set[axis] = cmd
-        if all(c is not None for c in self._set):
-            cmds = tuple(self._set)
-            self._set = [None] * self.axes
+        collected[axis] = cmd
+        self._set_seq = cmd.seq
+        self._set_missing -= 1
+        if self._set_missing == 0:
+            cmds = tuple(collected)
+            self._new_set()
             self.on_command(cmds)
+
+    def _new_set(self) -> None:
+        self._set = [None] * self.axes
+        self._set_seq = None
+        self._set_missing = self.axes
 
     def _accept(self, seq: int) -> bool:
         """Whether the command with ``seq`` is acted on (see the module's doc: the master's stream, or
