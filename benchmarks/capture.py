@@ -25,6 +25,7 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
     interface, channel = args.bus.split(":", 1)
     bus = can.Bus(interface=interface, channel=channel)
+    _large_receive_buffer(bus)
     heard: list[list[object]] = []
     print("capturing", flush=True)
     end = time.monotonic() + args.seconds
@@ -44,6 +45,25 @@ def main(argv: list[str] | None = None) -> int:
     with open(args.out, "w") as f:
         json.dump(heard, f)
     return 0
+
+
+def _large_receive_buffer(bus: can.BusABC, size: int = 4 << 20) -> None:
+    """udp_multicast: a 4 MiB socket buffer (the default drops frames while this process is not run)."""
+    import os
+    import socket
+
+    try:
+        sock = socket.socket(fileno=os.dup(bus.fileno()))
+    except (NotImplementedError, OSError):
+        return
+    with sock:
+        for opt in (getattr(socket, "SO_RCVBUFFORCE", None), socket.SO_RCVBUF):
+            if opt is not None:
+                try:
+                    sock.setsockopt(socket.SOL_SOCKET, opt, size)
+                    return
+                except OSError:
+                    continue
 
 
 if __name__ == "__main__":

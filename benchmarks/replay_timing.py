@@ -25,6 +25,7 @@ import subprocess
 import sys
 import tempfile
 import time
+from bisect import bisect_left
 from pathlib import Path
 from typing import Any
 
@@ -49,16 +50,21 @@ def recorded_frames(mcap: str) -> list[tuple[float, int, bytes]]:
 
 
 def errors(recorded: list[tuple[float, int, bytes]], captured: list[list[Any]]) -> dict[str, Any]:
-    """Each captured frame against the recorded frame it is (the next one with its id and payload)."""
+    """Each captured frame against the recorded frame it is: the first one after the last matched with
+    its id and payload (the seq in every cyclic frame makes them unique; a capture that lost a burst
+    of frames goes on matching after it)."""
+    where: dict[tuple[int, bytes], list[int]] = {}
+    for j, (_, fid, data) in enumerate(recorded):
+        where.setdefault((fid, data), []).append(j)
     pairs: list[tuple[float, float]] = []
     i = 0
     for ts, fid, data_hex in captured:
-        data = bytes.fromhex(data_hex)
-        for j in range(i, min(i + 64, len(recorded))):
-            if recorded[j][1] == fid and recorded[j][2] == data:
-                pairs.append((float(ts), recorded[j][0]))
-                i = j + 1
-                break
+        candidates = where.get((fid, bytes.fromhex(data_hex)), [])
+        k = bisect_left(candidates, i)
+        if k < len(candidates):
+            j = candidates[k]
+            pairs.append((float(ts), recorded[j][0]))
+            i = j + 1
     if len(pairs) < 2:
         return {"matched": len(pairs)}
     cap = np.array([p[0] for p in pairs])
@@ -70,7 +76,7 @@ def errors(recorded: list[tuple[float, int, bytes]], captured: list[list[Any]]) 
         return {"p50": round(float(np.percentile(a, 50)), 1), "p99": round(float(np.percentile(a, 99)), 1),
                 "max": round(float(a.max()), 1)}
 
-    return {"matched": len(pairs), "from_first_us": pct(raw), "about_median_us": pct(raw - np.median(raw)),
+    return {"matched": len(pairs), "unmatched": len(captured) - len(pairs), "from_first_us": pct(raw), "about_median_us": pct(raw - np.median(raw)),
             "within_100us_pct": round(100.0 * float(np.mean(np.abs(raw - np.median(raw)) <= 100e-6)), 2)}
 
 

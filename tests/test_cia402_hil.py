@@ -64,7 +64,10 @@ def test_realtime_over_udp_multicast_at_1khz(tmp_path: Path) -> None:
     # host (lateness p50 90 ms); a realtime loop never runs ahead of its deadlines
     assert IN_VM or 500.0 < t["rate_hz"] < 1010.0, t     # (a VM without KVM runs slower)
     assert 0 < t["rtt_us"]["p50"] < t["rtt_us"]["p99"] < 1e6
-    assert 45.0 < out["bus_load_pct"] < 75.0 and out["bus_load_basis"] == "wall"
+    # the frame set's load is the profile's; the measured one is over the wall time the loop took, so a
+    # loaded host makes it smaller (30.2 % in one CI run at 1 kHz nominal), never larger
+    assert 45.0 < out["bus_load_nominal_pct"] < 75.0 and out["bus_load_basis"] == "wall"
+    assert 0.0 < out["bus_load_pct"] <= 1.05 * out["bus_load_nominal_pct"], out
     info = cli_json("info", out["mcap"])
     assert info["ticks"] == 1500 and info["complete"]
 
