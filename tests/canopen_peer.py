@@ -23,14 +23,16 @@ PAPER_ARM = ROOT / "configs" / "plants" / "paper_arm.yaml"
 
 
 def relax(node: canopen.RemoteNode, slow: bool) -> None:
-    """Python runs 15-20x slower in the SocketCAN VM: python canopen's timeouts 20x longer there."""
+    """Python runs 15-40x slower in the SocketCAN VM (TCG; 40x on a day this shared host ran at half
+    its speed, when BaseNode402's 20x state-switch timeout ran out once): python canopen's timeouts
+    60x longer there."""
     if not slow:
         return
     node.sdo.RESPONSE_TIMEOUT = 6.0
     for name in ("TIMEOUT_RESET_FAULT", "TIMEOUT_SWITCH_OP_MODE", "TIMEOUT_SWITCH_STATE_FINAL",
                  "TIMEOUT_SWITCH_STATE_SINGLE", "TIMEOUT_CHECK_TPDO"):
         if hasattr(node, name):
-            setattr(node, name, 20 * getattr(node, name))
+            setattr(node, name, 60 * getattr(node, name))
 
 
 def abort_of(call: object, *args: object) -> int:
@@ -102,8 +104,13 @@ def p402_run(network: canopen.Network, seconds: float = 1.5, slow: bool = False)
     node.tpdo[1].add_callback(on_tpdo1)
     node.nmt.state = "OPERATIONAL"
     node.nmt.wait_for_heartbeat(2.0)
-    network.sync.start(0.001)
-    node.rpdo[1].start(0.001)
+    # 1 ms SYNC and RPDO1; 10 ms in the VM, where Python runs 15-40x slower: a drive that needs more
+    # than a period per SYNC falls behind a queue of SYNCs and RPDOs, answers seconds late, and
+    # BaseNode402, reacting to old statuswords, never settles (its state switch timed out there, at
+    # any timeout, on a day this host ran at half its speed)
+    period = 0.01 if slow else 0.001
+    network.sync.start(period)
+    node.rpdo[1].start(period)
     try:
         node.check_statusword()                         # the first TPDO1 after the SYNC started
         assert node.state == "SWITCH ON DISABLED"

@@ -18,7 +18,7 @@ from pathlib import Path
 import canopen
 import pytest
 from canopen_peer import PAPER_ARM, ROOT, p402_run, sdo_checks
-from conftest import multicast_group
+from conftest import IN_VM, multicast_group
 
 from firmware_sim.cia402 import Cia402Drive
 from firmware_sim.main import DriveLoop
@@ -65,8 +65,12 @@ def test_base_node_402_in_process(in_process: tuple[canopen.Network, Cia402Drive
 def start_drive(bus: str, tmp_path: Path, network: canopen.Network) -> subprocess.Popen[str]:
     """``python -m firmware_sim --profile cia402`` on ``bus``; returns once both nodes have booted."""
     ready = tmp_path / "drive.ready"
+    plant = PAPER_ARM
+    if IN_VM:   # python canopen's SYNC thread may pause for seconds under TCG: not the watchdog's fault to find
+        plant = tmp_path / "paper_arm.yaml"
+        plant.write_text(PAPER_ARM.read_text().replace("watchdog_periods: 100", "watchdog_periods: 30000"))
     drive = subprocess.Popen([sys.executable, "-m", "firmware_sim", "--profile", "cia402", "--bus", bus,
-                              "--plant", str(PAPER_ARM), "--mode", "lockstep", "--ready-file", str(ready)],
+                              "--plant", str(plant), "--mode", "lockstep", "--ready-file", str(ready)],
                              cwd=ROOT, stderr=subprocess.PIPE, text=True)
     booted: set[int] = set()
     done = threading.Event()
