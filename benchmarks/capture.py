@@ -1,7 +1,8 @@
 """A third node that records what it hears: ``python -m benchmarks.capture BUS SECONDS OUT.json [--idle S]``.
 
-python-can directly (not tdc-hil's port): ``[[timestamp, id, data_hex], ...]`` with the interface's own
-receive timestamps (udp_multicast: the kernel's, SO_TIMESTAMPNS; SocketCAN: the kernel's). It stops
+python-can directly (not tdc-hil's port; only its receive buffer enlarged as the port's is):
+``[[timestamp, id, data_hex], ...]`` with the interface's own receive timestamps (udp_multicast: the
+kernel's, SO_TIMESTAMPNS; SocketCAN: the kernel's). It stops
 after SECONDS, or ``--idle`` seconds after the last frame once it has heard one. It writes a line on
 stdout once its bus is open, so that a caller can start the sender after it.
 """
@@ -15,6 +16,8 @@ import time
 
 import can
 
+from tdc_hil.wire.ports import enlarge_receive_buffer
+
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m benchmarks.capture")
@@ -25,7 +28,7 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
     interface, channel = args.bus.split(":", 1)
     bus = can.Bus(interface=interface, channel=channel)
-    _large_receive_buffer(bus)
+    enlarge_receive_buffer(bus)     # udp_multicast: 4 MiB (the default drops frames while this is not run)
     heard: list[list[object]] = []
     print("capturing", flush=True)
     end = time.monotonic() + args.seconds
@@ -45,25 +48,6 @@ def main(argv: list[str] | None = None) -> int:
     with open(args.out, "w") as f:
         json.dump(heard, f)
     return 0
-
-
-def _large_receive_buffer(bus: can.BusABC, size: int = 4 << 20) -> None:
-    """udp_multicast: a 4 MiB socket buffer (the default drops frames while this process is not run)."""
-    import os
-    import socket
-
-    try:
-        sock = socket.socket(fileno=os.dup(bus.fileno()))
-    except (NotImplementedError, OSError):
-        return
-    with sock:
-        for opt in (getattr(socket, "SO_RCVBUFFORCE", None), socket.SO_RCVBUF):
-            if opt is not None:
-                try:
-                    sock.setsockopt(socket.SOL_SOCKET, opt, size)
-                    return
-                except OSError:
-                    continue
 
 
 if __name__ == "__main__":

@@ -142,14 +142,14 @@ def open_bus(spec: BusSpec, *, channel_override: str | None = None, receive_own:
         detail = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
         raise BusSpecError(f"bus {spec}: cannot open {spec.interface} channel {channel!r}: {detail}") from exc
     if spec.interface == "udp_multicast":
-        _enlarge_receive_buffer(raw)
+        enlarge_receive_buffer(raw)
     return CanPort(raw, spec, drop_own_echo=spec.interface == "udp_multicast")
 
 
 UDP_RECEIVE_BUFFER = 4 << 20
 
 
-def _enlarge_receive_buffer(raw: can.BusABC) -> None:
+def enlarge_receive_buffer(raw: can.BusABC) -> None:
     """A 4 MiB socket receive buffer for udp_multicast (the kernel default drops frames under a flood).
 
     Through the bus's public ``fileno()``: a duplicate of the descriptor is the same socket, so the
