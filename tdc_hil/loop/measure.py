@@ -29,7 +29,7 @@ class MeasurementSource:
         self.interaction_torque = 0.0
         self.force: Any = None if joints == 1 else np.zeros(2)
         self.update = (self._update_single if joints == 1 else
-                       self._update_joints if cartesian else self._update_positions)
+                       self._update_joints if cartesian else self._update_links)
 
     def _update_single(self, reply: Reply) -> None:
         if reply.positions is not None:
@@ -43,7 +43,7 @@ class MeasurementSource:
         if reply.force is not None:
             self.force = sensor_to_base(reply.force, tool_angle(self.position))
 
-    def _update_positions(self, reply: Reply) -> None:
+    def _update_links(self, reply: Reply) -> None:
         if reply.positions is not None:
             self.position = np.array(reply.positions)
         if reply.force is not None:
