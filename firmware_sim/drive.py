@@ -45,7 +45,7 @@ from typing import Any, Literal
 
 import numpy as np
 
-from tdc_hil.config.experiment import DrivePlantFile, Planar2Config
+from tdc_hil.config.experiment import DrivePlantFile
 from tdc_hil.errors import CodecError
 from tdc_hil.wire.frames import (
     BRAKE,
@@ -138,7 +138,7 @@ class DriveNode:
         self.plant: Any
         self.plant, lever = build_plant(cfg.plant)
         self.axes = cfg.plant.joints
-        self._tip_sensor = not isinstance(cfg.plant, Planar2Config)   # n links: the sensor on the last tip
+        self._tip_sensor = cfg.plant.sensor_lever is not None   # a torque at a tip (else a Cartesian force)
         self.nodes = [self.node + i for i in range(self.axes)]
         self.encoder = EncoderModel(self.codec)
         self.ft = FtSensorModel(d.ft_sensor, lever, cfg.seed)
@@ -447,9 +447,7 @@ class DriveNode:
         if self.diverged:   # the last state the models could report, marked FAULT
             counts, force, moment = self._last_counts, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0)
         else:
-            if self.axes == 1:
-                force, moment = self.ft.read(self.plant.interaction_torque)
-            elif self._tip_sensor:
+            if self._tip_sensor:
                 force, moment = self.ft.read(self.plant.tip_torque)
             else:
                 force, moment = self.ft.read_tool(self.plant.end_effector_force, self.plant.tool_angle)

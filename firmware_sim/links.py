@@ -12,7 +12,7 @@ from typing import Any
 
 import numpy as np
 
-from tdc_hil.config.experiment import LinksConfig, Planar2Config, PlantConfig
+from tdc_hil.config.experiment import LinksConfig, Planar2Config, Plant
 
 from .plant import FrictionArm
 
@@ -63,7 +63,7 @@ class IndependentLinks:
         return sum(arm.energy() for arm in self.arms)
 
 
-def build_plant(cfg: PlantConfig | Planar2Config | LinksConfig) -> tuple[Any, float]:
+def build_plant(cfg: Plant) -> tuple[Any, float]:
     """The plant of a plant section and the lever its F/T sensor reads a torque through (m; 1.0 for
     the planar arm, whose sensor reads a force). One link of ``kind: links`` is the single link."""
     if isinstance(cfg, Planar2Config):

@@ -137,6 +137,8 @@ class FrictionArm(SubsteppedPlant):
         """tau_s: the torque the environment and the push apply through the tip (what F/T sees)."""
         return self.env_torque + self.ext_torque
 
+    tip_torque = interaction_torque   # what the F/T sensor at the tip measures (the plants' common name)
+
     def energy(self) -> float:
         """Kinetic + gravitational + spring energy (J), for checks."""
         c = self.cfg

@@ -44,7 +44,7 @@ from typing import Any, Literal
 
 import numpy as np
 
-from tdc_hil.config.experiment import DrivePlantFile, Planar2Config
+from tdc_hil.config.experiment import DrivePlantFile
 from tdc_hil.errors import CodecError
 from tdc_hil.wire.canopen import nmt
 from tdc_hil.wire.canopen.cobid import NMT_ID, SYNC_ID, classify
@@ -106,7 +106,7 @@ class Cia402Drive:
         self.plant: Any
         self.plant, lever = build_plant(cfg.plant)
         self.joints = cfg.plant.joints
-        self._tip_sensor = not isinstance(cfg.plant, Planar2Config)   # n links: the sensor on the last tip
+        self._tip_sensor = cfg.plant.sensor_lever is not None   # a torque at a tip (else a Cartesian force)
         self.period = 1.0 / cfg.rate_hz
         self.watchdog = d.watchdog_periods * self.period
         if mode == "lockstep":
@@ -273,9 +273,7 @@ class Cia402Drive:
         rad_per_count = self.codec.rad_per_count
         for axis, on, torque, pos, vel in zip(self.axes, enabled, torques, positions, velocities):
             axis.update_actuals(self.encoder.read(pos), vel / rad_per_count, torque if on else 0.0)
-        if self.joints == 1:
-            force, moment = self.ft_model.read(self.plant.interaction_torque)
-        elif self._tip_sensor:
+        if self._tip_sensor:
             force, moment = self.ft_model.read(self.plant.tip_torque)
         else:
             force, moment = self.ft_model.read_tool(self.plant.end_effector_force, self.plant.tool_angle)

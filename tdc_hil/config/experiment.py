@@ -237,6 +237,7 @@ class Planar2Config:
     def breakaway(self) -> tuple[float, float]:
         return self.coulomb if self.stiction is None else self.stiction
 
+
 @dataclass(frozen=True)
 class LinksConfig:
     """n joints, each the chapter's single link (eqs. 26-30) with parameters of its own, not coupled:
