@@ -175,7 +175,8 @@ def test_replay_sends_the_controllers_side_and_never_impersonates_a_live_drive(e
 
     py = sys.executable
     replay = f"{py} -m tdc_hil replay {embedded_log} --bus {UDP} --json"
-    script = (f"{py} -m firmware_sim --bus {UDP} --plant {S4} --mode lockstep & DRIVE=$!; sleep 3; "
+    script = (f"{py} -m firmware_sim --bus {UDP} --plant {S4} --mode lockstep & DRIVE=$!; "
+              f"{py} tests/bus_listener.py {UDP} 100 --until-heartbeat; "
               f"{replay} --direction rx; echo RX=$?; {replay}; echo TX=$?; kill $DRIVE; wait $DRIVE")
     proc = subprocess.run(isolated_command(["sh", "-c", script]), capture_output=True, text=True, cwd=ROOT,
                           timeout=120)

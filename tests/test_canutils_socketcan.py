@@ -96,6 +96,17 @@ def test_candump_of_a_live_run_decodes_with_our_dbc_and_holds_every_logged_frame
             assert decoded["seq"] == ours.seq and abs(decoded["torque"] - ours.torque) < 1e-9, (decoded, ours)
 
 
+def edge_heartbeats(frames: list[tuple[int, bytes, float]]) -> list[tuple[int, bytes, float]]:
+    """The heartbeats at the head of ``frames``, up to the first frame of another kind."""
+    out = []
+    for frame in frames:
+        entry = classify(frame[0])
+        if entry is None or entry[0] is not Function.HEARTBEAT:
+            break
+        out.append(frame)
+    return out
+
+
 def test_canbusload_counts_the_bits_we_count_and_bus_load_pct_is_them_over_the_run(captured: dict) -> None:  # type: ignore[type-arg]
     lines = [ln.split() for ln in captured["canbusload"].splitlines() if ln.strip().startswith(f"{CAN_CHANNEL}@")]
     assert lines, captured["canbusload"]
@@ -112,8 +123,13 @@ def test_canbusload_counts_the_bits_we_count_and_bus_load_pct_is_them_over_the_r
     start = next(i for i, (fid, data, _) in enumerate(dumped) if fid == 0x201 and seq_of(fid, data) == first)
     end = max(i for i, (fid, data, _) in enumerate(dumped) if fid != 0x201 and seq_of(fid, data) == last)
     bits = sum(frame_bits(fid, data, mode="exact") for fid, data, _ in dumped[start:end + 1])
-    duration = run["ticks"] / 1000.0
-    assert abs(run["bus_load_pct"] / 100 * BITRATE * duration - bits) <= 120, (run["bus_load_pct"], bits)
+    # the meter counts from the loop's first tick to its last, which is a little wider than the frames
+    # of the first and the last tick: a heartbeat heard just before the first command or just after
+    # the last reply is counted too (the slower the host, the likelier; two in the VM of stop 20)
+    edge = sum(frame_bits(fid, data, mode="exact") for fid, data, _ in
+               edge_heartbeats(dumped[:start][::-1]) + edge_heartbeats(dumped[end + 1:]))
+    counted = run["bus_load_pct"] / 100 * BITRATE * run["ticks"] / 1000.0
+    assert bits - 120 <= counted <= bits + edge + 120, (run["bus_load_pct"], bits, edge)
 
 
 def test_canplayer_plays_our_export_without_a_mapping(tmp_path: Path) -> None:

@@ -77,11 +77,16 @@ def _external_drive(tmp_path: Path, extra: str, body: str) -> subprocess.Complet
 
 
 def test_controller_killed_mid_run_watchdog_then_reset_and_new_run(tmp_path: Path) -> None:
-    listen = (f"{sys.executable} {ROOT}/tests/bus_listener.py {UDP} 12 {tmp_path}/frames.json & L=$!; sleep 0.5; ")
+    # the kill comes 1 s after the run is under way (a loaded host may take seconds to start it), and
+    # the listener hears until the second run has ended (then SIGTERM: it writes what it heard)
+    listen = (f"{sys.executable} {ROOT}/tests/bus_listener.py {UDP} 60 {tmp_path}/frames.json & L=$!; sleep 0.5; ")
+    ticking = f"{sys.executable} {ROOT}/tests/bus_listener.py {UDP} 60 --until-ticking"
     run = (f"{sys.executable} -m tdc_hil run -e {S4} -c pid --bus {UDP} --mode lockstep --drive external "
-           f"--set experiment.duration=60 --no-log > /dev/null 2>&1 & C=$!; sleep 2.5; kill -KILL $C; sleep 2.5; ")
+           f"--set experiment.duration=60 --no-log > /dev/null 2>&1 & C=$!; {ticking}; sleep 1; kill -KILL $C; "
+           "sleep 2.5; ")
     again = (f"{sys.executable} -m tdc_hil run -e {S4} -c pid --bus {UDP} --mode lockstep --drive external "
-             f"--set experiment.duration=1 --no-log --json > {tmp_path}/second.json 2> {tmp_path}/second.err; wait $L")
+             f"--set experiment.duration=1 --no-log --json > {tmp_path}/second.json 2> {tmp_path}/second.err; "
+             "kill -TERM $L; wait $L")
     proc = _external_drive(tmp_path, "", listen + run + again)
     assert proc.returncode == 0, proc.stderr
     drive_err = (tmp_path / "drive.err").read_text()

@@ -31,6 +31,7 @@ HOST_STALLS = ["--set", "drive.watchdog_periods=250", "--set", "runtime.max_miss
 # waits (up to 100 s) until the drive answers with its torque on: a loaded host can take longer than
 # any fixed sleep to start a run, and a drive stopped before it has opened the bus is another fault
 TICKING = f"{PY} tests/bus_listener.py {UDP} 100 --until-ticking"
+DRIVE_UP = f"{PY} tests/bus_listener.py {UDP} 100 --until-heartbeat"
 
 
 def _sh(script: str, timeout: float = 120, fresh: bool = False,  # type: ignore[no-untyped-def]
@@ -46,9 +47,9 @@ def test_the_bus_going_away_mid_run_is_a_fault_on_both_sides(tmp_path: Path) -> 
     with exit 1 and one line naming the bus, its log finished with a fault record; the drive takes its
     torque off and exits 1 on its own (it does not wait for a bus that is gone)."""
     drive_err = tmp_path / "drive.txt"
-    script = (f"{PY} -m firmware_sim --bus {UDP} --plant {S4} --mode realtime 2> {drive_err} & D=$!; sleep 2; "
+    script = (f"{PY} -m firmware_sim --bus {UDP} --plant {S4} --mode realtime 2> {drive_err} & D=$!; {DRIVE_UP}; "
               f"{PY} -m tdc_hil run -e {S4} -c pid --bus {UDP} --drive external --set experiment.duration=8 "
-              f"{shlex.join(STALL_TOLERANT)} --out {tmp_path} --json > {tmp_path}/run.json & R=$!; sleep 3; "
+              f"{shlex.join(STALL_TOLERANT)} --out {tmp_path} --json > {tmp_path}/run.json & R=$!; {TICKING}; sleep 1; "
               f"ip link set lo down; wait $R; S=$?; wait $D; echo DRIVE=$?; exit $S")
     started = time.monotonic()
     proc = _sh(script, fresh=True)   # a namespace of its own: its loopback goes down
@@ -94,7 +95,7 @@ def test_a_drive_stopped_then_continued_has_faulted_itself_and_applies_no_old_to
     exp["drive"]["watchdog_periods"] = 250
     plant.write_text(yaml.safe_dump(exp))
     script = (f"{PY} -m firmware_sim --bus {UDP} --plant {plant} --mode realtime 2> {tmp_path}/drive.txt & D=$!; "
-              f"sleep 2; {PY} -m tdc_hil run -e {plant} -c pid --bus {UDP} --drive external "
+              f"{DRIVE_UP}; {PY} -m tdc_hil run -e {plant} -c pid --bus {UDP} --drive external "
               f"--set experiment.duration=20 {shlex.join(HOST_STALLS)} --no-log 2> {tmp_path}/run.txt & R=$!; "
               f"{TICKING} || echo NOT_TICKING; sleep 1; kill -STOP $D; "
               f"wait $R; echo RUN=$?; sleep 1.5; {PY} tests/bus_listener.py {UDP} 1.5 > {listen} & L=$!; "
@@ -176,7 +177,7 @@ def test_a_log_directory_that_cannot_be_written_is_refused_before_anything_runs(
 @pytest.mark.multiprocess
 def test_a_log_writer_killed_mid_run_is_a_fault_and_its_ticks_are_kept(tmp_path: Path) -> None:
     script = (f"{PY} -m tdc_hil run -e {S4} -c pid --bus {UDP} --mode realtime --set experiment.duration=20 "
-              f"{shlex.join(STALL_TOLERANT)} --out {tmp_path} & R=$!; sleep 4; "
+              f"{shlex.join(STALL_TOLERANT)} --out {tmp_path} & R=$!; {TICKING}; sleep 1.5; "
               f"kill -KILL $(pgrep -f '^{PY} -m tdc_hil.logs.writer {tmp_path}'); T0=$(date +%s); wait $R; S=$?; "
               f"echo TOOK=$(( $(date +%s) - T0 )); exit $S")
     proc = _sh(script)

@@ -206,7 +206,8 @@ def test_sigkill_loses_at_most_the_last_second(tmp_path: Path, victim: str) -> N
     """SIGKILL the controller (the writer then finishes the file) or its whole process group (writer too).
 
     An external drive counts the commands it received: that is how many ticks the controller did.
-    The kill comes after 2.5 s of a 60 s lockstep run: no race decides the outcome, only how far it got.
+    The kill comes 1 s after the run is under way (its drive answers with torque on) in a 60 s lockstep
+    run: no race decides the outcome, only how far it got.
     """
     from tdc_hil.host.netns import isolated_command
 
@@ -214,13 +215,17 @@ def test_sigkill_loses_at_most_the_last_second(tmp_path: Path, victim: str) -> N
     script = (
         f"{sys.executable} -m firmware_sim --bus {UDP} --plant {S4} --mode lockstep 2> {tmp_path}/drive.err & D=$!; "
         f"setsid {sys.executable} -m tdc_hil run -e {S4} -c tdcivf --bus {UDP} --mode lockstep --drive external "
-        f"--out {out} --set experiment.duration=60 > /dev/null 2>&1 & C=$!; sleep 2.5; "
+        f"--out {out} --set experiment.duration=60 > /dev/null 2>&1 & C=$!; "
+        f"{sys.executable} tests/bus_listener.py {UDP} 60 --until-ticking; sleep 1; "
         + ("kill -KILL $C; " if victim == "controller" else "kill -KILL -- -$C; ")
-        + "sleep 1; kill -TERM $D; wait $D; exit 0"
+        # the drive stops once it has answered every command queued for it (on a loaded host it may be
+        # behind: stopped at a fixed time, it would count fewer commands than the log has ticks)
+        + f"{sys.executable} tests/bus_listener.py {UDP} 60 --until-quiet; kill -TERM $D; wait $D; exit 0"
     )
-    proc = subprocess.run(isolated_command(["sh", "-c", script]), cwd=ROOT, capture_output=True, text=True, timeout=60)
+    proc = subprocess.run(isolated_command(["sh", "-c", script]), cwd=ROOT, capture_output=True, text=True, timeout=150)
     assert proc.returncode == 0, proc.stderr
-    commands = _drive_commands((tmp_path / "drive.err").read_text())
+    drive_said = (tmp_path / "drive.err").read_text()
+    commands = _drive_commands(drive_said)
     (log,) = list(out.glob("*.mcap"))
     for _ in range(50):  # the orphaned writer finishes on its own; give it a moment
         info = cli_json("info", str(log))
@@ -229,7 +234,7 @@ def test_sigkill_loses_at_most_the_last_second(tmp_path: Path, victim: str) -> N
         time.sleep(0.1)
     ticks = info["ticks"]
     done = commands - 1  # the enable command is not a tick
-    assert 0 < ticks <= done    # how many ran before the kill is the host's (494 on a loaded day)
+    assert 0 < ticks <= done, (ticks, drive_said)  # how many ran before the kill is the host's (494 loaded)
     if victim == "controller":
         assert info["complete"] and ticks >= done - 1   # the writer saw EOF and finished the file
     else:

@@ -20,6 +20,7 @@ from tdc_hil.logs.reader import read_log
 pytestmark = pytest.mark.multiprocess
 UDP = "udp_multicast:239.74.163.9"
 PY = sys.executable
+LISTEN = f"{PY} tests/bus_listener.py {UDP} 100"   # --until-EVENT: waits for it, not for a fixed sleep
 # lockstep over a bus still has the drive's wall-clock watchdog (2 s): a loaded host must not trip it
 PATIENT = ["--set", "drive.watchdog_periods=5000"]
 
@@ -82,7 +83,7 @@ def test_a_realtime_run_under_a_flood_finishes_with_the_rejections_counted(tmp_p
 
 def test_two_drives_with_one_node_id_are_refused_before_anything_is_enabled(tmp_path: Path) -> None:
     drive = f"{PY} -m firmware_sim --bus {UDP} --plant {S4} --mode lockstep"
-    script = (f"{drive} 2> {tmp_path}/a.txt & A=$!; sleep 0.35; {drive} 2> {tmp_path}/b.txt & B=$!; sleep 2; "
+    script = (f"{drive} 2> {tmp_path}/a.txt & A=$!; {drive} 2> {tmp_path}/b.txt & B=$!; {LISTEN} --until-two-drives; "
               f"{PY} -m tdc_hil run -e {S4} -c pid --bus {UDP} --mode lockstep --drive external --no-log; S=$?; "
               f"kill $A $B; wait $A $B; exit $S")
     proc = _sh(script)
@@ -97,7 +98,7 @@ def test_a_second_drive_appearing_mid_run_stops_the_bench_safely(tmp_path: Path)
     second = f"{PY} -m firmware_sim --bus {UDP} --plant {S4} --mode realtime"
     script = (f"{PY} -m tdc_hil run -e {S4} -c pid --bus {UDP} --mode realtime --set experiment.duration=8 "
               f"{shlex.join(STALL_TOLERANT)} --out {tmp_path} --json > {tmp_path}/run.json & RUN=$!; "
-              f"sleep 3.5; {second} 2> /dev/null & B=$!; wait $RUN; S=$?; kill $B; wait $B; exit $S")
+              f"{LISTEN} --until-ticking; sleep 1; {second} 2> /dev/null & B=$!; wait $RUN; S=$?; kill $B; wait $B; exit $S")
     started = time.monotonic()
     proc = _sh(script)
     assert time.monotonic() - started < 60

@@ -135,24 +135,29 @@ def test_replay_of_a_log_onto_vcan0_is_received_frame_for_frame(tmp_path: Path) 
 
     expected = [(f["id"], bytes(f["data"])) for f in sorted(read_log(log).frames, key=lambda f: f["ts_ns"])]
     received: list[tuple[int, bytes]] = []
-    ready = threading.Event()
+    ready, replayed = threading.Event(), threading.Event()
 
     def listen() -> None:
+        # until the replay has returned and the socket is drained: the replay's own start-up (a Python
+        # process, its imports, the log read, its listen) can take tens of seconds in the VM, so no
+        # idle timeout may end the listening before the first frame
         with open_bus(parse_bus_spec(CAN_CHANNEL)) as port:
             ready.set()
-            while True:
-                frame = port.recv(20.0)
-                if frame is None:
-                    return
-                received.append((frame[0], frame[1]))
-                if len(received) >= len(expected):
+            while len(received) < len(expected):
+                frame = port.recv(1.0)
+                if frame is not None:
+                    received.append((frame[0], frame[1]))
+                elif replayed.is_set():
                     return
 
     t = threading.Thread(target=listen)
     t.start()
     ready.wait(30)
     # both directions: nothing answers for node 1 or 16 on this vcan0, so the replay may play them too
-    out = cli_json("replay", log, "--bus", CAN_CHANNEL, "--direction", "both", timeout=600)
+    try:
+        out = cli_json("replay", log, "--bus", CAN_CHANNEL, "--direction", "both", timeout=600)
+    finally:
+        replayed.set()
     t.join(120)
     assert out["frames_sent"] == len(expected)
     assert received == expected
