@@ -12,7 +12,7 @@ from datetime import datetime
 from pathlib import Path
 
 import pytest
-from conftest import ROOT, S4, assert_one_line_error, cli, cli_json, seq_of
+from conftest import ROOT, S4, STALL_TOLERANT, assert_one_line_error, cli, cli_json, seq_of
 from test_busload import canframelen_exact
 
 from tdc_hil.config.files import load_experiment
@@ -21,7 +21,7 @@ from tdc_hil.logs.reader import read_log
 from tdc_hil.loop.bench import run_one
 from tdc_hil.loop.clock import FakeClock
 from tdc_hil.wire.busload import BusLoadMeter, frame_bits
-from tdc_hil.wire.frames import Codec, Function, classify
+from tdc_hil.wire.frames import Codec, Control, Function, classify
 from tdc_hil.wire.ports import BusSpec, is_virtual, parse_bus_spec
 
 UDP = "udp_multicast:239.74.163.7"
@@ -42,8 +42,10 @@ def loaded_udp_log(tmp_path_factory: pytest.TempPathFactory) -> str:
     return str(run["mcap"])
 
 
-def test_every_reply_is_stamped_after_the_command_it_answers(loaded_udp_log: str) -> None:
-    log = read_log(loaded_udp_log)
+def replies_stamped_after_their_commands(path: str) -> int:
+    """Assert that every reply (encoder, F/T) in the log at ``path`` is stamped after the command with
+    its seq; the number of replies checked. (Also used on vcan0 by tests/test_socketcan.py.)"""
+    log = read_log(path)
     sent: dict[int, int] = {}
     checked = 0
     for f in log.frames:
@@ -55,7 +57,26 @@ def test_every_reply_is_stamped_after_the_command_it_answers(loaded_udp_log: str
         elif seq in sent:
             assert f["ts_ns"] > sent[seq], (hex(f["id"]), seq, f["ts_ns"] - sent[seq])
             checked += 1
-    assert checked >= 3 * 2000   # every encoder and F/T reply of the 2000 ticks
+    return checked
+
+
+def test_every_reply_is_stamped_after_the_command_it_answers(loaded_udp_log: str) -> None:
+    assert replies_stamped_after_their_commands(loaded_udp_log) >= 3 * 2000   # every reply of the 2000 ticks
+
+
+def test_every_reply_of_a_realtime_run_under_load_is_stamped_after_its_command(tmp_path: Path) -> None:
+    """Realtime, where the drive answers on its own clock: with both CPUs kept busy."""
+    hogs = [subprocess.Popen([sys.executable, "-c", "while True: pass"]) for _ in range(2)]
+    try:
+        run = cli_json("run", "-e", str(S4), "-c", "pid", "--bus", UDP, "--mode", "realtime", *STALL_TOLERANT,
+                       "--set", "experiment.duration=2", "--out", str(tmp_path), isolated=True)["runs"][0]
+    finally:
+        for h in hogs:
+            h.kill()
+            h.wait()
+    checked = replies_stamped_after_their_commands(run["mcap"])
+    # the replies that came (a loaded host may lose some: counted, and not what this checks)
+    assert checked >= 3 * (run["ticks"] - run["timing"]["lost_replies"]) - 3 > 0, (checked, run["timing"])
 
 
 def _tick_frames(path: str) -> tuple[list[dict], int]:
@@ -78,6 +99,9 @@ def test_bus_load_counts_every_frame_of_the_run_exactly(tmp_path: Path) -> None:
     assert run["bus_load_basis"] == "simulated" and run["bus_load_pct"] == run["bus_load_nominal_pct"]
     again = cli_json("run", "-e", str(S4), "-c", "tdcivf", "--no-log")["runs"][0]
     assert again["bus_load_pct"] == run["bus_load_pct"]     # lockstep: the same frames, the same load
+    summary = cli_json("info", run["mcap"])["summary"]     # the log's info says the same three
+    assert (summary["bus_load_pct"], summary["bus_load_nominal_pct"], summary["bus_load_basis"]) == (
+        run["bus_load_pct"], run["bus_load_nominal_pct"], "simulated")
 
 
 def test_a_slow_realtime_run_measures_the_load_it_really_made() -> None:
@@ -95,6 +119,12 @@ def test_a_slow_realtime_run_measures_the_load_it_really_made() -> None:
     assert load.basis == "wall" and result.ticks == 1000
     assert load.measured_pct == pytest.approx(load.nominal_pct / 4, rel=0.01)
     assert 40.0 < load.nominal_pct < 55.0
+    # the run's table says both, each its own figure
+    from tdc_hil.study.tables import run_table
+
+    header, _, row = run_table([result]).splitlines()[:3]
+    assert header.rstrip().endswith("bus %  nominal %")
+    assert row.split()[-2:] == [f"{load.measured_pct:.2f}", f"{load.nominal_pct:.2f}"]
 
 
 def test_the_meter_agrees_with_canframelen_on_every_kind_of_frame() -> None:
@@ -138,6 +168,13 @@ def test_export_writes_the_runs_channel_or_the_one_asked_for(embedded_log: str, 
     assert lines and {line.split()[1] for line in lines} == {"vcan3"}
     assert {m.channel for m in read_frames(str(tmp_path / "named.log"))} == {"vcan3"}   # python-can's reader
     assert_one_line_error(cli("export", embedded_log, "-f", "log", "-o", str(tmp_path / "x.log"), "--channel", "a b"))
+    # ASC and BLF number channels from 1: python-can's writers make vcan3 their channel 4, its readers read 3
+    for fmt in ("asc", "blf"):
+        out = tmp_path / f"named.{fmt}"
+        assert cli("export", embedded_log, "-f", fmt, "-o", str(out), "--channel", "vcan3").returncode == 0
+        assert {m.channel for m in read_frames(str(out))} == {3}, fmt
+    proc = cli("export", embedded_log, "-f", "csv", "-o", str(tmp_path / "named.csv"), "--channel", "vcan3")
+    assert proc.returncode == 0 and "no channel column" in proc.stderr, proc.stderr
 
 
 def test_the_asc_header_dates_the_recording_not_the_export(embedded_log: str, tmp_path: Path) -> None:
@@ -190,5 +227,32 @@ def test_replay_sends_the_controllers_side_and_never_impersonates_a_live_drive(e
 
     doc = json.loads(out[out.index("{"):out.rindex("}") + 1])
     assert doc["direction"] == "tx" and doc["ids"] == ["TORQUE_CMD node 1 (0x201)"]
+    assert doc["frames_sent"] == len([f for f in read_log(embedded_log).frames if f["direction"] == "tx"])
+
+
+class _HeardPort:
+    """A port that has heard ``frames`` (then nothing): what a replay's listen finds on the bus."""
+
+    def __init__(self, frames: list[tuple[int, bytes]]) -> None:
+        self.frames = list(frames)
+
+    def recv(self, timeout: float) -> tuple[int, bytes, float] | None:
+        return (*self.frames.pop(0), 0.0) if self.frames else None
+
+
+def test_a_replay_refuses_to_command_a_drive_another_master_is_commanding() -> None:
+    """Replaying the controller's side while another controller commands node 1: its TORQUE_CMD is
+    heard; a drive's own frames are not ours to replay in tx, so its heartbeat alone refuses nothing."""
+    from tdc_hil.logs.replay import nodes_answering
+
     codec = Codec()
-    assert doc["frames_sent"] > 0 and codec is not None
+    command = codec.torque_command(1, 5, 0.5, Control.ENABLE)
+    drive_heartbeat = codec.heartbeat(1, 1, 1, 0, 100)
+    ours = {command[0]}
+    found = nodes_answering(_HeardPort([drive_heartbeat, command]), ours, 1.0)   # type: ignore[arg-type]
+    assert list(found.values()) == ["TORQUE_CMD node 1 (0x201) is already being sent by another node"]
+    assert nodes_answering(_HeardPort([drive_heartbeat]), ours, 1.0) == {}   # type: ignore[arg-type]
+    # the drive's side (rx) refused by the drive's heartbeat: that node is alive
+    encoder = codec.encoder(1, 5, 100, 1)
+    found = nodes_answering(_HeardPort([drive_heartbeat]), {encoder[0]}, 1.0)   # type: ignore[arg-type]
+    assert list(found.values()) == ["node 1 is alive on the bus (its HEARTBEAT 0x701)"]

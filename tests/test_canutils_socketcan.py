@@ -39,13 +39,17 @@ SETTLE = 3.0 if IN_VM else 1.5        # for candump/canbusload to start, and can
 
 @contextmanager
 def can_utils_capture(tmp: Path, busload: bool = False) -> Iterator[dict[str, Path]]:
-    """candump -L (and canbusload -e) on the channel while the block runs; stopped by SIGINT after."""
-    files = {"candump": tmp / "candump.log", "canbusload": tmp / "canbusload.txt"}
+    """candump -L (and canbusload -e, and canbusload in its default worst-case mode) on the channel while
+    the block runs; stopped by SIGINT after."""
+    files = {"candump": tmp / "candump.log", "canbusload": tmp / "canbusload.txt",
+             "canbusload_worst": tmp / "canbusload_worst.txt"}
     procs = [subprocess.Popen(["candump", "-L", CAN_CHANNEL], stdout=files["candump"].open("w"),
                               stderr=subprocess.PIPE, text=True)]
     if busload:
         procs.append(subprocess.Popen(["canbusload", "-e", f"{CAN_CHANNEL}@{BITRATE}"],
                                       stdout=files["canbusload"].open("w"), stderr=subprocess.PIPE, text=True))
+        procs.append(subprocess.Popen(["canbusload", f"{CAN_CHANNEL}@{BITRATE}"],
+                                      stdout=files["canbusload_worst"].open("w"), stderr=subprocess.PIPE, text=True))
     time.sleep(SETTLE)
     try:
         yield files
@@ -74,7 +78,8 @@ def captured(tmp_path_factory: pytest.TempPathFactory) -> dict:  # type: ignore[
     tmp = tmp_path_factory.mktemp("canutils")
     with can_utils_capture(tmp, busload=True) as files:
         run = lockstep_run(tmp)
-    return {"run": run, "frames": candump_frames(files["candump"]), "canbusload": files["canbusload"].read_text()}
+    return {"run": run, "frames": candump_frames(files["candump"]), "canbusload": files["canbusload"].read_text(),
+            "canbusload_worst": files["canbusload_worst"].read_text()}
 
 
 def test_candump_of_a_live_run_decodes_with_our_dbc_and_holds_every_logged_frame(captured: dict) -> None:  # type: ignore[type-arg]
@@ -107,11 +112,22 @@ def edge_heartbeats(frames: list[tuple[int, bytes, float]]) -> list[tuple[int, b
     return out
 
 
+def canbusload_totals(text: str) -> tuple[int, int]:
+    """(frames, bits) summed over canbusload's one-second lines for the channel."""
+    lines = [ln.split() for ln in text.splitlines() if ln.strip().startswith(f"{CAN_CHANNEL}@")]
+    assert lines, text
+    return sum(int(x[1]) for x in lines), sum(int(x[2]) for x in lines)
+
+
+def test_worst_case_bits_are_canbusloads_default_count_frame_for_frame(captured: dict) -> None:  # type: ignore[type-arg]
+    frames_cbl, bits_cbl = canbusload_totals(captured["canbusload_worst"])
+    dumped = captured["frames"]
+    assert frames_cbl == len(dumped) > 0
+    assert bits_cbl == sum(frame_bits(fid, data, mode="worstcase") for fid, data, _ in dumped)
+
+
 def test_canbusload_counts_the_bits_we_count_and_bus_load_pct_is_them_over_the_run(captured: dict) -> None:  # type: ignore[type-arg]
-    lines = [ln.split() for ln in captured["canbusload"].splitlines() if ln.strip().startswith(f"{CAN_CHANNEL}@")]
-    assert lines, captured["canbusload"]
-    frames_cbl = sum(int(x[1]) for x in lines)
-    bits_cbl = sum(int(x[2]) for x in lines)
+    frames_cbl, bits_cbl = canbusload_totals(captured["canbusload"])
     dumped = captured["frames"]
     assert frames_cbl == len(dumped)
     assert bits_cbl == sum(frame_bits(fid, data, mode="exact") for fid, data, _ in dumped)   # bit for bit

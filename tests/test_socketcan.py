@@ -72,6 +72,24 @@ def test_lockstep_over_vcan0_equals_the_embedded_run() -> None:
         assert abs(got[key] - ref[key]) <= 1e-9, key
 
 
+def test_every_reply_on_vcan0_is_stamped_after_its_command_under_load(tmp_path: Path) -> None:
+    """Transmit stamps taken where the frame leaves, receive stamps the kernel's: on vcan0 a reply is
+    never stamped before the command it answers, with both vCPUs kept busy (before the fix 632 of
+    6002 commands were stamped after their replies)."""
+    from test_bus_truth import replies_stamped_after_their_commands
+
+    hogs = [subprocess.Popen([sys.executable, "-c", "while True: pass"]) for _ in range(2)]
+    try:
+        run = cli_json("run", "-e", str(S4), "-c", "pid", "--bus", CAN_CHANNEL, "--mode", "lockstep",
+                       "--out", str(tmp_path), "--set", "experiment.duration=0.5", *VM_LIMITS, timeout=900)["runs"][0]
+    finally:
+        for h in hogs:
+            h.kill()
+            h.wait()
+    assert run["ticks"] == 500
+    assert replies_stamped_after_their_commands(run["mcap"]) >= 3 * 500
+
+
 # The watchdog for this test: 2 s, not the plant's 100 ms. In the VM (TCG, 15-20x slower) the test's own
 # Python between one reply and the next command once took longer than 100 ms, and the drive rightly
 # tripped while the test was still "sending". What is checked is the behaviour, not the timeout's size.

@@ -129,7 +129,8 @@ def export_frames(log_path: str, fmt: str, out_path: str, direction: str = "both
                   channel: str | None = None, say: Callable[[str], None] = lambda text: None) -> int:
     """Write the frames of ``log_path`` (``tx``, ``rx`` or ``both``) to ``out_path`` as ``fmt``, every
     frame on ``channel`` (default: the interface the run used, so ``canplayer -I`` of a ``.log`` needs
-    no mapping).
+    no mapping). ASC and BLF number their channels from 1: python-can's writers make ``canN`` or
+    ``vcanN`` channel N + 1. CSV has no channel (``say`` tells so when one is asked for).
 
     Returns the number of frames written. The file is written in ``fmt`` whatever its suffix, but
     :func:`read_frames` (python-can's ``LogReader``) goes by the suffix unless told the format.
@@ -145,6 +146,8 @@ def export_frames(log_path: str, fmt: str, out_path: str, direction: str = "both
     name = channel if channel else recorded_channel(log.run.get("bus", ""))
     if not name.strip() or any(c.isspace() for c in name):
         raise UserError(f"--channel {channel!r}: a channel is an interface name such as vcan0")
+    if channel and f == "csv":
+        say(f"--channel {channel}: python-can's CSV format has no channel column; not written")
     frames = [fr for fr in log.frames if direction == "both" or fr["direction"] == direction]
     frames.sort(key=lambda fr: fr["ts_ns"])  # stable: ties keep the log's order
     try:

@@ -53,7 +53,8 @@ def log_info(path: str) -> dict[str, Any]:
         "versions": {k[len("version_"):]: v for k, v in run.items() if k.startswith("version_")},
     }
     if summary is not None:
-        out["summary"] = {k: summary.get(k) for k in ("timing", "frames", "bus_load_pct") if k in summary}
+        out["summary"] = {k: summary.get(k) for k in ("timing", "frames", "bus_load_pct",
+                                                   "bus_load_nominal_pct", "bus_load_basis") if k in summary}
     if log.truncated or log.damaged:
         out["problem"] = log.problem
     return out

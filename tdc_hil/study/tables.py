@@ -32,15 +32,18 @@ def table(headers: Sequence[str], rows: Sequence[Sequence[Any]]) -> str:
 
 
 def run_table(results: Sequence[RunResult]) -> str:
-    """``tdc-hil run``: one row per law."""
+    """``tdc-hil run``: one row per law. ``bus %`` is the load the run's frames made over the time that
+    passed (simulated in lockstep, wall in realtime); ``nominal %`` the frame set's bits per tick at the
+    experiment's rate, its own figure (a slow realtime run makes less than its nominal load)."""
     headers = ["controller", "max|e|", "mean|e|", "rms e", "ticks", "rate Hz",
-               "late p99 us", "rtt p50 us", "rtt p99 us", "lost", "bus %"]
+               "late p99 us", "rtt p50 us", "rtt p99 us", "lost", "bus %", "nominal %"]
     rows = []
     for r in results:
         t, e = r.timing, r.tracking
         rows.append([r.controller, f"{fmt(e.max)} {e.unit}", f"{fmt(e.mean)} {e.unit}", f"{fmt(e.rms)} {e.unit}",
                      r.ticks, fmt(t.rate_hz, ".1f"), fmt(t.lateness_us.p99, ".1f"), fmt(t.rtt_us.p50, ".1f"),
-                     fmt(t.rtt_us.p99, ".1f"), t.lost_replies, fmt(r.bus_load.measured_pct, ".2f")])
+                     fmt(t.rtt_us.p99, ".1f"), t.lost_replies, fmt(r.bus_load.measured_pct, ".2f"),
+                     fmt(r.bus_load.nominal_pct, ".2f")])
     out = table(headers, rows)
     logs = [f"  {r.controller}: {r.mcap}" for r in results if r.mcap]
     if logs:
