@@ -46,8 +46,31 @@ def test_the_tde_bound_lies_where_the_discrete_condition_puts_it(controller: str
     assert grid[1] > 2.0 and grid[1] > exact
 
 
-def _clamped(controller: str, mbar: float) -> bool:
-    return clamped(BOUNDARY, controller, "experiment.duration=3", f"controllers.{controller}.mbar={mbar}")[0]
+@pytest.mark.parametrize("inertia,delay", [(0.5, 0.0), (2.0, 0.0), (1.0, 0.001)])
+@pytest.mark.parametrize("controller", ["ifbic", "tdcivf"])
+def test_the_tde_bound_moves_with_the_inertia_and_the_delay_as_predicted(controller: str, inertia: float,
+                                                                         delay: float) -> None:
+    """The study's other cases (``tdc-hil study tde-boundary``): the arm's inertia halved and doubled,
+    and a command delay of a period; two grid steps (0.05 I each, the study's) either side of the
+    prediction for the bench's integration are stable below and unstable above."""
+    over = [f"plant.inertia={inertia}", f"link.impairment.command.delay={delay}"]
+    exp = load_experiment(str(BOUNDARY), over)
+    kp, kv, gamma = theory.law_gains(exp, controller)
+    predicted = theory.mbar_boundary(theory.LinearLink.of(exp), kp, kv, gamma, delay)
+    assert predicted is not None
+    step = 0.05 * inertia
+    verdicts = [_clamped(controller, round(predicted + k * step, 4), *over) for k in (-2, 2)]
+    assert verdicts == [False, True], (predicted, verdicts)
+    if delay:   # a period's delay takes more than half the margin: the bound falls below I
+        assert predicted < inertia
+    else:       # the bound scales with the inertia (r = Mbar / I is what the loop sees)
+        ref = theory.mbar_boundary(theory.LinearLink.of(load_experiment(str(BOUNDARY))), kp, kv, gamma)
+        assert ref is not None and predicted / inertia == pytest.approx(ref, rel=0.03)
+
+
+def _clamped(controller: str, mbar: float, *overrides: str) -> bool:
+    return clamped(BOUNDARY, controller, "experiment.duration=3", f"controllers.{controller}.mbar={mbar}",
+                   *overrides)[0]
 
 
 def clamped(path: Path, controller: str, *overrides: str) -> tuple[bool, Any]:
