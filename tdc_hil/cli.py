@@ -229,6 +229,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
 
 
 def cmd_tune(args: argparse.Namespace) -> int:
+    from tdc_hil.logs.progress import wanted
     from tdc_hil.study.tables import render_tune
     from tdc_hil.study.tune import TuneSettings, tune
 
@@ -239,7 +240,7 @@ def cmd_tune(args: argparse.Namespace) -> int:
                    "procedure" if args.controller == "tdcivf" else "search"), overrides=args.set or [], out=args.out,
                    mode=args.mode,
                    bus=args.bus, jobs=args.jobs, executor=args.executor, scheduler=args.scheduler, force=args.force,
-                   stop_requested=stop)
+                   stop_requested=stop, progress=wanted(args.json))
     for note in doc.get("notes", []):
         print(f"tdc-hil: note: {note}", file=sys.stderr)
     print(json.dumps(doc, indent=2) if args.json else render_tune(doc))

@@ -222,6 +222,75 @@ def test_live_without_a_log_and_a_second_law_advertised_anew(tmp_path: Path) -> 
     assert list(dict.fromkeys(s["controller"] for s in states(w) if s["run"] == "finished")) == ["pid", "afc"]
 
 
+def watch_then_stop(proc: subprocess.Popen[str], url: str, after_ticks: int) -> Watched:
+    """Watch ``proc``'s live view; SIGINT it once ``after_ticks`` ticks have arrived."""
+    arrived = threading.Event()
+    count = 0
+
+    def on_message(m: Received) -> None:
+        nonlocal count
+        if m.channel.topic == "/tdc_hil/tick":
+            count += 1
+            if count >= after_ticks:
+                arrived.set()
+
+    box: list[Watched] = []
+    thread = threading.Thread(target=lambda: box.append(watch(url, on_message=on_message)), daemon=True)
+    thread.start()
+    assert arrived.wait(60), "no ticks arrived"
+    proc.send_signal(signal.SIGINT)
+    proc.wait(timeout=120)
+    thread.join(timeout=60)
+    (w,) = box
+    return w
+
+
+def test_a_drive_fault_is_on_the_state_topic() -> None:
+    """The drive leaves its position limits: the state says the drive's fault frame (FAULT, its code), then
+    the run's fault, the very line the command prints; the run exits 1 as without --live."""
+    proc, url = start("run", "-e", str(S4), "-c", "pid", "--no-log", "--set", "drive.position_limits=[-0.05, 0.05]",
+                      "--live", "127.0.0.1:0", "--live-wait", "60")
+    w = watch(url)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 1, err
+    (line,) = [ln for ln in err.splitlines() if ln.startswith("tdc-hil: fault: ")]
+    seen = states(w)
+    assert "ENABLED" in {s["drive_state"] for s in seen if s["run"] == "running"}
+    faulted = [s for s in seen if s["drive_fault"]]
+    assert faulted and faulted[0]["run"] == "running" and faulted[0]["drive_state"] == "FAULT"
+    assert faulted[0]["drive_fault"].startswith("POSITION_LIMIT (") and faulted[0]["drive_node"] == 1
+    last = seen[-1]
+    assert last["run"] == "fault" and last["drive_state"] == "FAULT" and last["drive_fault"].startswith("POSITION_LIMIT")
+    assert last["fault"] == line[len("tdc-hil: fault: "):] and "POSITION_LIMIT" in last["fault"]
+
+
+def test_an_interrupted_run_is_on_the_state_topic() -> None:
+    proc, url = start("run", "-e", str(S4), "-c", "pid", "--no-log", "--mode", "realtime", *STALL_TOLERANT,
+                      "--live", "127.0.0.1:0", "--live-wait", "60")
+    w = watch_then_stop(proc, url, after_ticks=50)
+    assert proc.returncode == 130
+    seen = states(w)
+    assert seen[-1]["run"] == "interrupted" and seen[-1]["fault"] == "interrupted" and not seen[-1]["drive_fault"]
+    assert 50 <= seen[-1]["tick"] < 6000 and {s["run"] for s in seen} == {"running", "interrupted"}
+
+
+@pytest.mark.parametrize("wait", ["0", "0.5"])
+def test_live_with_no_client_runs_as_without(wait: str) -> None:
+    """Nobody connects: the run goes ahead (after --live-wait, with a note), exits 0 with every tick, and
+    the live view's account has no client."""
+    proc = cli("run", "-e", str(S4), "-c", "pid", *SHORT, "--no-log", "--live", "127.0.0.1:0", "--live-wait", wait,
+               "--json")
+    assert proc.returncode == 0, proc.stderr
+    doc = json.loads(proc.stdout)
+    (run,) = doc["runs"]
+    assert run["ticks"] == 1000 and run.get("fault") is None
+    report = doc["live"]
+    assert report["clients"] == [] and report["ticks_sent_by_loop"] + report["ticks_decimated"] == 1000
+    note = "no client subscribed to /tdc_hil/tick within 0.5 s (--live-wait); the run went ahead"
+    assert (note in proc.stderr) == (wait == "0.5"), proc.stderr
+    assert "Traceback" not in proc.stderr
+
+
 # ------------------------------------------------------------------------------------- replay --live
 @pytest.fixture(scope="module")
 def recorded(tmp_path_factory: pytest.TempPathFactory) -> str:

@@ -10,8 +10,9 @@ import os
 import pty
 import subprocess
 import sys
+from pathlib import Path
 
-from conftest import ROOT, S4, STALL_TOLERANT, cli
+from conftest import EXPERIMENTS, ROOT, S4, STALL_TOLERANT, cli
 
 from tdc_hil.logs.progress import CaseProgress, RunProgress, wanted
 from tdc_hil.logs.ticks import LATENESS, RTT, SINGLE_JOINT_FIELDS
@@ -87,10 +88,42 @@ def test_a_sweeps_bar_and_when_it_is_wanted() -> None:
     bar.case_done("afc", "ok", ticks=6000)
     bar.close()
     text = stream.getvalue()
-    assert "paper_fig12_afc" in text and "2/2 cases" in text and "12000 ticks; afc ok" in text, text
+    assert "paper_fig12_afc" in text and "2/2 cases" in text and "12000 ticks, lost 0; afc ok" in text, text
+    assert "worst late" not in text  # lockstep cases: no deadlines, no lateness to show
     quiet = io.StringIO()
     silent = CaseProgress(2, "x", quiet)  # a StringIO is not a terminal
     silent.case_done("pid", "ok")
     silent.close()
     assert quiet.getvalue() == ""
     assert not wanted(json_output=False, stream=io.StringIO()) and wanted(json_output=True, forced=True)
+
+
+def test_a_sweeps_bar_adds_up_worst_lateness_and_lost_replies_over_its_cases() -> None:
+    stream = io.StringIO()
+    bar = CaseProgress(3, "robust_bus", stream, enabled=True)
+    bar.case_done("a", "ok", ticks=100, worst_lateness=2e-4, lost=1)
+    bar.case_done("b", "ok", ticks=100, worst_lateness=3e-3, lost=0)
+    bar.case_done("c", "FAULT", ticks=50, worst_lateness=1e-3, lost=2)
+    bar.close()
+    assert (bar.ticks, bar.worst, bar.lost) == (250, 3e-3, 3)
+    assert "250 ticks, worst late 3.00 ms, lost 3; c FAULT" in stream.getvalue(), stream.getvalue()
+
+
+def test_a_realtime_sweep_shows_its_cases_worst_lateness_and_lost_replies_on_a_terminal(tmp_path: Path) -> None:
+    status, out, shown = on_pty("sweep", str(EXPERIMENTS / "paper_fig12_afc.yaml"), "--set", "experiment.duration=0.1",
+                                "--mode", "realtime", *STALL_TOLERANT, "--out", str(tmp_path))
+    assert status == 0, shown
+    assert "paper_fig12_afc" in shown and "3/3 cases" in shown and "300 ticks, worst late " in shown, shown
+    assert ", lost " in shown and "max|e|" in out
+
+
+def test_tune_shows_its_bar_on_a_terminal_and_none_with_json(tmp_path: Path) -> None:
+    """0.1 s candidates: step 4 runs one and stops (noisy already at the first Mbar: a one-line error, no
+    report to draw), so the bar is all there is to see; the second time the candidate is up to date."""
+    args = ("tune", str(S4), "-c", "tdcivf", "--set", "experiment.duration=0.1", "--out", str(tmp_path))
+    status, _, shown = on_pty(*args)
+    assert status == 2 and "noisy already at Mbar = 0.01" in shown, shown
+    assert "paper_s4 step 4" in shown and "1/1 cases" in shown and "100 ticks, lost 0" in shown, shown
+    status, _, shown = on_pty(*args, "--json")
+    assert status == 2 and "noisy already at Mbar = 0.01" in shown, shown
+    assert "cases" not in shown and "ticks" not in shown and len(shown.strip().splitlines()) == 1, shown

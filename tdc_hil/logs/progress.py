@@ -1,4 +1,5 @@
-"""Progress of long work on a terminal (tqdm, on stderr): the ticks of a run, the cases of a sweep.
+"""Progress of long work on a terminal (tqdm, on stderr): the ticks of a run, the cases of a sweep or a
+tuning run.
 
 Shown only where a person watches: when the stream is a terminal and the command does not print
 JSON (:func:`wanted`); silent otherwise, so logs, pipes and CI stay clean.
@@ -105,23 +106,33 @@ class RunProgress:
 
 
 class CaseProgress:
-    """A sweep's bar: cases done of ``total``, time left, the ticks run and the last case's status.
-    ``enabled`` (default: the stream is a terminal) False makes it silent."""
+    """A sweep's (or a tuning run's) bar: cases done of ``total``, time left, the ticks run, the worst
+    lateness so far (once a realtime case reported one), the replies lost so far and the last case's
+    status. ``enabled`` (default: the stream is a terminal) False makes it silent."""
 
     def __init__(self, total: int, label: str, stream: TextIO | None = None, enabled: bool | None = None) -> None:
         self.total = total
         self.label = label
         self.done = 0
         self.ticks = 0
+        self.worst: float | None = None
+        self.lost = 0
         on = on_terminal(stream) if enabled is None else enabled
         self._bar = _bar(total, label, "case", stream) if on else None
 
-    def case_done(self, name: str, status: str, detail: str = "", ticks: int = 0) -> None:
+    def case_done(self, name: str, status: str, detail: str = "", ticks: int = 0, worst_lateness: float | None = None,
+                  lost: int = 0) -> None:
+        """A case is done (run or found up to date): ``worst_lateness`` its worst lateness in seconds (None:
+        lockstep, which has no deadlines), ``lost`` its lost replies."""
         self.done += 1
         self.ticks += ticks
+        self.lost += lost
+        if worst_lateness is not None and (self.worst is None or worst_lateness > self.worst):
+            self.worst = worst_lateness
         if self._bar is not None:
+            late = f", worst late {_us(self.worst)}" if self.worst is not None else ""
             self._bar.update(1)
-            self._bar.set_postfix_str(f"{self.ticks} ticks; {name} {status}", refresh=True)
+            self._bar.set_postfix_str(f"{self.ticks} ticks{late}, lost {self.lost}; {name} {status}", refresh=True)
 
     def close(self) -> None:
         if self._bar is not None:

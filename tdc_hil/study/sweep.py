@@ -42,6 +42,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from tdc_hil.config.experiment import CONTROLLER_NAMES
 from tdc_hil.config.files import experiment_from_dict
 from tdc_hil.config.paths import apply_overrides, parse_override
@@ -49,7 +51,8 @@ from tdc_hil.config.yamlsafe import read_yaml
 from tdc_hil.errors import ConfigError, LogFileError, UserError
 from tdc_hil.logs.metrics import TrackingError
 from tdc_hil.logs.progress import CaseProgress
-from tdc_hil.logs.reader import read_log
+from tdc_hil.logs.reader import RunLog, read_log
+from tdc_hil.logs.ticks import LATENESS, RTT
 from tdc_hil.loop.session import run_experiment
 from tdc_hil.study.measures import case_metrics
 from tdc_hil.study.naming import case_name, reference_case_name, safe
@@ -222,7 +225,7 @@ def completed_case(case: Case, mode: str, bus: str) -> dict[str, Any] | None:
         return None
     if case_hash(config, log.controller, log.run.get("mode", ""), log.run.get("bus", "")) != case.hash:
         return None
-    return case_metrics(log)
+    return {**case_metrics(log), **progress_figures(log)}
 
 
 # ------------------------------------------------------------------------------------ worker
@@ -270,7 +273,9 @@ def run_case(spec: dict[str, Any], stop_requested: Callable[[], bool] | None = N
     out: dict[str, Any] = {"name": spec["name"], "notes": notes}
     problem = fault[1] if fault is not None else (results[0].fault if results and results[0].fault else None)
     if written:
-        out.update(case_metrics(read_log(final, frames=False)))
+        log = read_log(final, frames=False)
+        out.update(case_metrics(log))
+        out.update(progress_figures(log))
     if problem is not None:
         out["fault"] = problem
     out["elapsed_s"] = round(time.perf_counter() - started, 3)
@@ -407,7 +412,7 @@ def run_sweep(plan: SweepPlan, *, jobs: int = 1, executor: str = "local", schedu
             to_run.append(case)
         else:
             entries[case.name] = case_entry(case, figures, True)
-            prog.case_done(case.name, "up to date", _brief(figures), int(figures.get("ticks") or 0))
+            prog.case_done(case.name, "up to date", _brief(figures), **_progress(figures))
     by_name = {c.name: c for c in plan.cases}
     specs = [c.spec(plan.source, plan.mode, plan.bus) for c in to_run]
     runner = _dask(specs, scheduler, stop_requested) if executor == "dask" else _local(specs, jobs, stop_requested)
@@ -421,7 +426,7 @@ def run_sweep(plan: SweepPlan, *, jobs: int = 1, executor: str = "local", schedu
             status = case_status(figures.get("fault"), False)
             detail = str(figures["fault"]) if status == "FAULT" else \
                 f"{_brief(figures)}, {figures.get('elapsed_s', 0):.1f} s"
-            prog.case_done(case.name, status, detail, int(figures.get("ticks") or 0))
+            prog.case_done(case.name, status, detail, **_progress(figures))
     finally:
         prog.close()
         with contextlib.suppress(OSError):
@@ -448,6 +453,23 @@ def run_sweep(plan: SweepPlan, *, jobs: int = 1, executor: str = "local", schedu
     return doc
 
 
+
+
+def progress_figures(log: RunLog) -> dict[str, Any]:
+    """What a case adds to the bar (and nothing else reads): its worst lateness (s, realtime only: lockstep
+    has no deadlines) and its lost replies (ticks whose reply never came: rtt NaN)."""
+    out: dict[str, Any] = {}
+    if log.has(RTT):
+        out["lost_replies"] = int(np.isnan(log.column(RTT)).sum())
+    if log.run.get("mode") == "realtime" and log.has(LATENESS) and log.ticks.shape[0]:
+        out["worst_lateness_s"] = float(np.nanmax(log.column(LATENESS)))
+    return out
+
+
+def _progress(figures: dict[str, Any]) -> dict[str, Any]:
+    """A case's figures as :meth:`CaseProgress.case_done`'s keywords."""
+    return {"ticks": int(figures.get("ticks") or 0), "worst_lateness": figures.get("worst_lateness_s"),
+            "lost": int(figures.get("lost_replies") or 0)}
 
 
 def _brief(figures: dict[str, Any]) -> str:

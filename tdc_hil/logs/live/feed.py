@@ -13,7 +13,9 @@ What is published (the lockstep policy): in realtime every tick and every frame;
 runs at some 20 000 ticks/s that no viewer takes, at most :data:`LOCKSTEP_RATE_HZ` ticks per second
 of wall time, each with all of its frames (a tick is taken when that much time has passed since
 the last one taken), and the heartbeats and fault frames of the ticks left out go with the next one
-taken (the drive's state is never missed). The ticks left out are counted as ``ticks_decimated``,
+taken (the drive's state is never missed); so does, at the end of a run, each node's last reply left
+out (a tdc ENCODER's status or a cia402 TPDO1's statusword: the state the drive was left in when the
+run stopped between two ticks taken). The ticks left out are counted as ``ticks_decimated``,
 not as dropped. Every tick carries its index, so a client sees which ones it has; each is bit for
 bit the MCAP's.
 """
@@ -40,6 +42,7 @@ LOCKSTEP_RATE_HZ = 1000.0
 """Ticks per second of wall time a lockstep run publishes (realtime publishes every tick)."""
 _FUNCTION = 0x780                      # the function code of an 11-bit id (CANopen-style)
 _STATE_FUNCTIONS = (0x080, 0x700)      # DRIVE_FAULT / EMCY, HEARTBEAT
+_REPLY_FUNCTION = 0x180                # ENCODER / TPDO1: the drive's state with every reply
 PIPE_SIZE = 1 << 20
 READY_TIMEOUT_S = 60.0   # Python's start-up and foxglove-sdk's import on a slow machine
 BLOCKING_TIMEOUT_S = 5.0  # a header or metadata record (outside the ticks) waits at most this long
@@ -67,6 +70,7 @@ class LiveFeed:
             fcntl.fcntl(self._fd, 1031, PIPE_SIZE)  # F_SETPIPE_SZ
         self._buf = bytearray()
         self._group_frames = 0
+        self._replies: dict[int, tuple[float, bytes, bool]] = {}  # id -> the last reply of a tick left out
         self._pending = b""           # the rest of a record that a full pipe cut short
         self._lost_ticks = self._lost_frames = 0   # dropped, not yet told to the live process
         self._row = row_struct(0)
@@ -118,6 +122,7 @@ class LiveFeed:
         self._row = row_struct(len(fields))
         self._interval = 1.0 / LOCKSTEP_RATE_HZ if mode == "lockstep" else 0.0
         self._take, self._due = True, 0.0
+        self._replies.clear()
         header = json.dumps({"fields": list(fields), "metadata": metadata}).encode()
         self._write_all(self._buf + _REC_BLOB.pack(b"H", len(header)) + header)
         self._buf.clear()
@@ -137,9 +142,12 @@ class LiveFeed:
     def __call__(self, ts: float, fid: int, data: bytes, is_tx: bool) -> None:
         """Frame listener (timestamp, id, data, is_tx). A heartbeat or a fault frame (the drive's state)
         is never left out by the lockstep policy: it goes with the next tick taken."""
-        if self._take or fid & _FUNCTION in _STATE_FUNCTIONS:
+        function = fid & _FUNCTION
+        if self._take or function in _STATE_FUNCTIONS:
             self._buf += _REC_FRAME.pack(b"F", int(ts * 1e9), fid & 0xFFFFFFFF, len(data), is_tx, data)
             self._group_frames += 1
+        elif function == _REPLY_FUNCTION:  # kept for the run's end only (metadata)
+            self._replies[fid] = (ts, data, is_tx)
 
     def tick(self, row: Sequence[float]) -> None:
         """A finished tick: with its frames, to the live process (or dropped, counted)."""
@@ -149,6 +157,8 @@ class LiveFeed:
                 self._take = True  # the next tick, with the frames that come before it
             return
         buf = self._buf
+        if self._replies:  # a newer reply of each node comes with this tick
+            self._replies.clear()
         buf += _REC_TICK_HEAD.pack(b"T", time.time_ns())
         buf += self._row.pack(*row)
         frames = self._group_frames
@@ -167,7 +177,16 @@ class LiveFeed:
             self._take = False
 
     def metadata(self, name: str, values: dict[str, str]) -> None:
-        """A run's ``fault`` or ``summary`` record (its state in the live view)."""
+        """A run's ``fault`` or ``summary`` record (its state in the live view), after the frames still
+        held: those of ticks left out that say the drive's state, each node's last reply among them."""
+        if self._replies:
+            size = _REC_FRAME.size
+            held = [bytes(self._buf[i:i + size]) for i in range(0, len(self._buf), size)]  # only F records
+            held += [_REC_FRAME.pack(b"F", int(ts * 1e9), fid & 0xFFFFFFFF, len(data), is_tx, data)
+                     for fid, (ts, data, is_tx) in self._replies.items()]
+            held.sort(key=lambda record: _REC_FRAME.unpack(record)[1])
+            self._buf[:] = b"".join(held)
+            self._replies.clear()
         blob = json.dumps({"name": name, "values": values}).encode()
         self._write_all(self._buf + _REC_BLOB.pack(b"M", len(blob)) + blob)
         self._buf.clear()

@@ -7,7 +7,8 @@ Topics (advertised with their schemas, so any Foxglove client decodes them as it
 * ``/can/frames`` -- ``can_msgs/msg/Frame``, ros2msg, CDR, as in the MCAP;
 * ``/tdc_hil/state`` -- ``tdc_hil/State``, JSON with a JSON schema: experiment, law, mode, bus, the
   run's state (running, finished, fault, interrupted), the drive's state and last fault as its
-  heartbeats and fault frames say, the run's fault, the tick and its time. Published when it changes
+  frames say (the run's profile, from its recorded config: tdc heartbeats, replies and fault frames;
+  cia402 TPDO1 statuswords and EMCYs), the run's fault, the tick and its time. Published when it changes
   and every :data:`STATE_EVERY_S` (the protocol has no latched topics: a client that connects late
   learns the state within that time).
 
@@ -35,6 +36,8 @@ from typing import TYPE_CHECKING, Any, cast
 from tdc_hil.errors import CodecError, UserError
 from tdc_hil.logs.live.address import bind_problem, url
 from tdc_hil.logs.writer import FRAME_MSG, FRAME_SCHEMA, FRAMES_TOPIC, TICK_SCHEMA, TICK_TOPIC, tick_schema
+from tdc_hil.wire.canopen import cobid, emcy
+from tdc_hil.wire.canopen.cia402 import state_of
 from tdc_hil.wire.frames import (
     Codec,
     DriveFault,
@@ -71,9 +74,13 @@ STATE_SCHEMA: dict[str, Any] = {
         "tick": {"type": "integer"},
         "t": {"type": "number", "description": "the tick's time in the run, s"},
         "drive_node": {"type": "integer"},
-        "drive_state": {"type": "string", "description": "DISABLED, ENABLED or FAULT, as the drive's heartbeats "
-                                                         "and replies say"},
-        "drive_fault": {"type": "string", "description": "the drive's last fault frame: code (detail)"},
+        "drive_state": {"type": "string", "description": "tdc: DISABLED, ENABLED or FAULT, as the drive's "
+                                                         "heartbeats, replies and fault frames say; cia402: the CiA "
+                                                         "402 state its statusword shows (OPERATION ENABLED, FAULT, "
+                                                         "...)"},
+        "drive_fault": {"type": "string", "description": "the drive's last fault: tdc, its fault frame's code "
+                                                         "(detail); cia402, its last EMCY's code (meaning), empty "
+                                                         "after an error reset"},
         "fault": {"type": "string", "description": "why the run stopped, when it failed safe or was interrupted"},
         "ticks_dropped": {"type": "integer", "description": "ticks the live view dropped before any client"},
     },
@@ -92,15 +99,34 @@ class RunState:
                                     "tick": 0, "t": 0.0, "drive_node": 0, "drive_state": "", "drive_fault": "",
                                     "fault": "", "ticks_dropped": 0}
         self._codec = Codec()
+        self._cia402 = False
+        self._sensor: int | None = None
 
     def begin(self, metadata: dict[str, str]) -> None:
-        """A run starts (the metadata its MCAP's ``run`` record holds)."""
+        """A run starts (the metadata its MCAP's ``run`` record holds, its recorded ``config`` among them:
+        the drive's profile says how its frames tell its state)."""
         self.doc.update(experiment=metadata.get("experiment", ""), controller=metadata.get("controller", ""),
                         mode=metadata.get("mode", ""), bus=metadata.get("bus", ""), run="running", tick=0, t=0.0,
                         drive_state="", drive_fault="", fault="")
+        self._cia402, self._sensor = _profile(metadata.get("config", ""))
 
     def frame(self, fid: int, data: bytes) -> bool:
         """A frame of the run; True when it changed the drive's state or fault."""
+        return self._cia402_frame(fid, data) if self._cia402 else self._tdc_frame(fid, data)
+
+    def _drive(self, node: int, state: str | None = None, fault: str | None = None) -> bool:
+        doc = self.doc
+        changed = doc["drive_node"] != node
+        doc["drive_node"] = node
+        if state is not None:
+            changed |= doc["drive_state"] != state
+            doc["drive_state"] = state
+        if fault is not None:
+            changed |= doc["drive_fault"] != fault
+            doc["drive_fault"] = fault
+        return bool(changed)
+
+    def _tdc_frame(self, fid: int, data: bytes) -> bool:
         entry = classify(fid)
         if entry is None or entry[0] not in (Function.HEARTBEAT, Function.FAULT, Function.ENCODER):
             return False
@@ -108,31 +134,35 @@ class RunState:
             msg = self._codec.decode(fid, data)
         except CodecError:
             return False
-        doc = self.doc
         if isinstance(msg, Heartbeat):
             if msg.kind != NodeKind.DRIVE:  # the F/T sensor's heartbeat says nothing of the drive
                 return False
-            try:
-                name = DriveState(msg.state).name
-            except ValueError:
-                name = str(msg.state)
-            changed: bool = doc["drive_state"] != name or doc["drive_node"] != msg.node
-            doc["drive_state"], doc["drive_node"] = name, msg.node
-            return changed
+            return self._drive(msg.node, state=_name(DriveState, msg.state))
         if isinstance(msg, Encoder):  # every reply says the drive's state too
-            name = msg.state.name
-            changed = bool(doc["drive_state"] != name)
-            doc["drive_state"], doc["drive_node"] = name, msg.node
-            return changed
-        if isinstance(msg, DriveFault):
+            return self._drive(msg.node, state=msg.state.name)
+        if isinstance(msg, DriveFault):  # the frame says the state it left the drive in (FAULT)
+            return self._drive(msg.node, state=_name(DriveState, msg.state),
+                               fault=f"{_name(FaultCode, msg.code)} ({msg.detail})")
+        return False
+
+    def _cia402_frame(self, fid: int, data: bytes) -> bool:
+        address = cobid.classify(fid)
+        if address is None or address.node == self._sensor:  # the F/T sensor node says nothing of the drive
+            return False
+        if address.service is cobid.Service.TPDO1:
+            # the statusword 0x6041 is TPDO1's first object in the drive's default mapping and in the
+            # profile's (wire/canopen/od.py, loop/cia402/objects.py)
+            if len(data) < 2:
+                return False
+            word = int.from_bytes(data[:2], "little")
+            state = state_of(word)
+            return self._drive(address.node, state=state.value if state is not None else f"statusword 0x{word:04X}")
+        if address.service is cobid.Service.EMCY:
             try:
-                code = FaultCode(msg.code).name
-            except ValueError:
-                code = str(msg.code)
-            text = f"{code} ({msg.detail})" if msg.code else ""
-            changed = bool(doc["drive_fault"] != text)
-            doc["drive_fault"], doc["drive_node"] = text, msg.node
-            return changed
+                message = emcy.decode(address.node, data)
+            except CodecError:
+                return False
+            return self._drive(address.node, fault=_emcy_text(message))
         return False
 
     def tick(self, k: float, t: float) -> None:
@@ -149,6 +179,37 @@ class RunState:
             self.doc["run"] = "finished"
             return True
         return False
+
+
+def _name(kind: Any, value: int) -> str:
+    """An enum member's name, or the number for a value this side does not know."""
+    try:
+        return str(kind(value).name)
+    except ValueError:
+        return str(value)
+
+
+def _profile(config: str) -> tuple[bool, int | None]:
+    """(cia402 profile, the F/T sensor's node) of a run's recorded config (JSON; tdc when it has none)."""
+    try:
+        drive = json.loads(config).get("drive", {})
+        if drive.get("profile") != "cia402":
+            return False, None
+        return True, int(drive.get("ft_sensor", {}).get("node_id", 0x10))  # its frames, sent or not
+    except (ValueError, TypeError, AttributeError):
+        return False, None
+
+
+def _emcy_text(message: emcy.Emcy) -> str:
+    """An EMCY as ``drive_fault``: empty for an error reset; else its code and meaning and, from a tdc-hil
+    drive, the fault in the tdc profile's words (code (detail))."""
+    if message.code == emcy.EmcyCode.NO_ERROR:
+        return ""
+    text = f"EMCY 0x{message.code:04X} ({emcy.describe(message.code)})"
+    fault, detail = emcy.parse_manufacturer_field(message.manufacturer)
+    if fault:
+        text += f": {_name(FaultCode, fault)} ({detail})"
+    return text
 
 
 @dataclass
