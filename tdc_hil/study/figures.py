@@ -17,6 +17,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from tdc_hil.errors import UserError, output_file
+from tdc_hil.logs import ticks as tick
 from tdc_hil.logs.compare import read_runs
 from tdc_hil.logs.reader import RunLog
 from tdc_hil.study.measures import cooperation_phases, impedance_error_norm
@@ -67,7 +68,7 @@ def errors_figure(cases: Sequence[Any], title: str) -> Figure:
     fig = new_figure((8.0, 4.5))
     ax = fig.add_subplot()
     for i, c in enumerate(cases):
-        ax.plot(_col(c, "t"), _col(c, "error"), linestyle=LINE_STYLES[i % len(LINE_STYLES)], color=f"C{i % 10}",
+        ax.plot(_col(c, tick.TIME), _col(c, tick.ERROR), linestyle=LINE_STYLES[i % len(LINE_STYLES)], color=f"C{i % 10}",
                 linewidth=1.1, label=c.label)
     ax.axhline(0.0, color="black", linewidth=0.5)
     ax.set_xlabel("time [s]")
@@ -117,7 +118,7 @@ def ivf_figure(cases: Sequence[Any], title: str) -> Figure:
     letters = "abcdefghijklmnopqrstuvwxyz"
     for i, c in enumerate(cases):
         ax_inj, ax_ivf = axes[i]
-        t = _col(c, "t")
+        t = _col(c, tick.TIME)
         ax_inj.plot(t, _col(c, "injection_torque"), color="C0", linewidth=1.0, label=f"injection, {c.label}")
         ax_ivf.plot(t, _col(c, "ivf_torque"), color="C3", linewidth=1.0, label=f"IVF, {c.label}")
         ax_inj.set_ylabel(r"$\bar{M}u$ [Nm]")
@@ -141,7 +142,7 @@ def trajectory_figure(cases: Sequence[Any], title: str) -> Figure:
     for name in experiments:
         first = next(c for c in cases if c.experiment == name)
         label = "desired" if len(experiments) == 1 else f"desired ({name})"
-        ax_pos.plot(_col(first, "t"), _col(first, "theta_d"), color="black", linewidth=1.6, alpha=0.5, label=label,
+        ax_pos.plot(_col(first, tick.TIME), _col(first, tick.DESIRED), color="black", linewidth=1.6, alpha=0.5, label=label,
                     zorder=1)
     used: set[Any] = set()
     for i, c in enumerate(cases):
@@ -149,9 +150,9 @@ def trajectory_figure(cases: Sequence[Any], title: str) -> Figure:
         if style in used:  # the same law twice: still told apart
             style = next((s for s in LINE_STYLES if s not in used), style)
         used.add(style)
-        t = _col(c, "t")
-        ax_pos.plot(t, _col(c, "theta"), linestyle=style, color=f"C{i % 10}", linewidth=1.1, label=c.label, zorder=2)
-        ax_err.plot(t, _col(c, "error"), linestyle=style, color=f"C{i % 10}", linewidth=1.1, label=c.label)
+        t = _col(c, tick.TIME)
+        ax_pos.plot(t, _col(c, tick.POSITION), linestyle=style, color=f"C{i % 10}", linewidth=1.1, label=c.label, zorder=2)
+        ax_err.plot(t, _col(c, tick.ERROR), linestyle=style, color=f"C{i % 10}", linewidth=1.1, label=c.label)
     ax_err.axhline(0.0, color="black", linewidth=0.5)
     ax_pos.set_ylabel("position [rad]")
     ax_err.set_ylabel("tracking error [rad]")
@@ -213,8 +214,8 @@ def contact_figure(cases: Sequence[Any], title: str) -> Figure:
         mine = [c for c in cases if _key(c.value) == v]
         if mine:
             first = mine[0]
-            t = _col(first, "t")
-            ax_pos.plot(t, _col(first, "theta_d"), color="black", linestyle=":", linewidth=1.2,
+            t = _col(first, tick.TIME)
+            ax_pos.plot(t, _col(first, tick.DESIRED), color="black", linestyle=":", linewidth=1.2,
                         label=r"desired $\theta_d$")
             wall = getattr(getattr(first.exp, "plant", None), "wall", None) if first.exp is not None else None
             if wall is not None:
@@ -222,14 +223,14 @@ def contact_figure(cases: Sequence[Any], title: str) -> Figure:
                                label=rf"wall $\theta_e$ = {wall.position:g} rad")
         for i, c in enumerate(mine):
             style = LAW_STYLES.get(c.controller, LINE_STYLES[i % len(LINE_STYLES)])
-            t = _col(c, "t")
-            ax_pos.plot(t, _col(c, "theta"), linestyle=style, color=f"C{i % 10}", linewidth=1.1,
+            t = _col(c, tick.TIME)
+            ax_pos.plot(t, _col(c, tick.POSITION), linestyle=style, color=f"C{i % 10}", linewidth=1.1,
                         label=law_label(c.controller))
-            ax_tau.plot(t, _col(c, "interaction_torque"), linestyle=style, color=f"C{i % 10}", linewidth=0.9,
+            ax_tau.plot(t, _col(c, tick.INTERACTION), linestyle=style, color=f"C{i % 10}", linewidth=0.9,
                         label=rf"$\tau_s$ (F/T), {law_label(c.controller)}")
             kd = getattr(c, "kd", None)
             if kd is not None:
-                predicted = -kd * (_col(c, "theta_d") - _col(c, "theta"))
+                predicted = -kd * (_col(c, tick.DESIRED) - _col(c, tick.POSITION))
                 ax_tau.plot(t, predicted, color=f"C{i % 10}", linestyle=(0, (1, 1)), linewidth=0.8, alpha=0.7,
                             label=rf"$-K_d(\theta_d-\theta)$, {law_label(c.controller)}")
         shown = str(getattr(mine[0], "value_label", "")) if mine else ""
@@ -251,7 +252,7 @@ def cooperation_figure(cases: Sequence[Any], title: str) -> Figure:
     axes = fig.subplots(2, max(1, len(cases)), sharex=True, squeeze=False)
     for j, c in enumerate(cases):
         ax_pos, ax_f = axes[0][j], axes[1][j]
-        t = _col(c, "t")
+        t = _col(c, tick.TIME)
         for axis, color in (("x", "C0"), ("y", "C1")):
             ax_pos.plot(t, _col(c, axis), color=color, linewidth=1.1, label=f"{axis} (encoders)")
             ax_pos.plot(t, _col(c, f"{axis}_d"), color=color, linestyle=":", linewidth=1.0, label=f"{axis}$_d$")
@@ -270,7 +271,7 @@ def circle_figure(cases: Sequence[Any], title: str) -> Figure:
     fig = new_figure((11.0, 4.8))
     ax_xy, ax_err = fig.subplots(1, 2)
     for i, c in enumerate(cases):
-        t = _col(c, "t")
+        t = _col(c, tick.TIME)
         end = cooperation_phases(c.exp)["free"][1] if c.exp is not None else t[-1]
         free = t < end
         if i == 0:
@@ -300,7 +301,7 @@ def impedance_error_figure(cases: Sequence[Any], title: str) -> Figure:
     fig = new_figure((8.0, 4.5))
     ax = fig.add_subplot()
     for i, c in enumerate(cases):
-        ax.plot(_col(c, "t"), impedance_error_norm(c.log), color=f"C{i}", linestyle=LINE_STYLES[i % len(LINE_STYLES)],
+        ax.plot(_col(c, tick.TIME), impedance_error_norm(c.log), color=f"C{i}", linestyle=LINE_STYLES[i % len(LINE_STYLES)],
                 linewidth=1.0, label=law_label(c.controller))
     ax.set_xlabel("time [s]")
     ax.set_ylabel(r"$|M_{xd}(\ddot x_d-\ddot x)+B_{xd}(\dot x_d-\dot x)+K_{xd}(x_d-x)+F_s|$ [N]")

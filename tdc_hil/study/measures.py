@@ -15,6 +15,7 @@ from tdc_hil.config.files import experiment_from_dict
 from tdc_hil.errors import ConfigError, LogFileError
 from tdc_hil.laws.tdc import impedance_gains
 from tdc_hil.laws.trajectories import make_trajectory
+from tdc_hil.logs import ticks as tick
 from tdc_hil.logs.compare import run_figures
 from tdc_hil.logs.reader import RunLog
 
@@ -62,7 +63,7 @@ def joint_errors(log: RunLog, exp: Experiment | None = None) -> np.ndarray:
     (the log keeps only the error's norm)."""
     layout = log.layout
     if layout.joints == 1:
-        return log.column("error")[:, None]
+        return log.column(tick.ERROR)[:, None]
     exp = exp if exp is not None else recorded_experiment(log)
     if exp is None:
         raise LogFileError(f"{log.path}: no readable recorded configuration for the joints' desired positions")
@@ -95,7 +96,7 @@ def case_metrics(log: RunLog) -> dict[str, Any]:
     f = run_figures(log)
     out = {k: f[k] for k in ("rms_torque_nm", "peak_ivf_torque_nm", "ticks")}
     out.update({k: v for k, v in f.items() if k.startswith(("max_abs_error_", "mean_abs_error_", "rms_error_"))})
-    out["peak_torque_nm"] = _peak(log, "torque")
+    out["peak_torque_nm"] = _peak(log, tick.TORQUE)
     out["peak_injection_torque_nm"] = _peak(log, "injection_torque")
     if log.ticks.shape[0] > 1 and not log.controller.startswith("cartesian"):
         rate = 1.0 / float(np.median(np.diff(log.column("t"))))
@@ -151,7 +152,7 @@ def contact_metrics(log: RunLog, exp: Any) -> dict[str, Any] | None:
     rate = exp.experiment.rate_hz
     window = SETTLE_WINDOW_S if n / rate >= 2.0 else n / rate / 4.0
     w = max(1, int(round(window * rate)))
-    theta, theta_d, tau_s = log.column("theta")[-w:], log.column("theta_d")[-w:], log.column("interaction_torque")[-w:]
+    theta, theta_d, tau_s = log.column(tick.POSITION)[-w:], log.column(tick.DESIRED)[-w:], log.column(tick.INTERACTION)[-w:]
     predicted = -kd * (theta_d - theta)
     out: dict[str, Any] = {
         "kd_nm_per_rad": kd,

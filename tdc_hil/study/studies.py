@@ -32,6 +32,7 @@ import numpy as np
 
 from tdc_hil.config.files import load_experiment
 from tdc_hil.errors import UserError
+from tdc_hil.logs import ticks as tick
 from tdc_hil.logs.reader import read_log
 from tdc_hil.study import theory
 from tdc_hil.study.curves import Mark, Series, law_color, law_series, parameter_figure, unstable
@@ -467,7 +468,7 @@ def _timing(mcap: str) -> dict[str, float]:
     """A realtime log's lateness (us percentiles, the share of ticks more than a period late) and its
     uniform-jitter equivalent (s)."""
     log = read_log(mcap, frames=False)
-    late = log.column("lateness")
+    late = log.column(tick.LATENESS)
     late = late[np.isfinite(late)]
     if late.size == 0:
         return {}

@@ -31,6 +31,15 @@ def table(headers: Sequence[str], rows: Sequence[Sequence[Any]]) -> str:
     return "\n".join(lines)
 
 
+ERROR_KEYS = {"max": "max_abs_error_rad", "mean": "mean_abs_error_rad", "rms": "rms_error_rad"}
+"""A tuner's cost (``max``, ``mean``, ``rms`` of the joint error) -> its key in a run's JSON."""
+
+
+def error_key(cost: str) -> str:
+    """The JSON key of the joint-error figure a tuner's cost names (``ERROR_KEYS``)."""
+    return ERROR_KEYS[cost]
+
+
 def run_table(results: Sequence[RunResult]) -> str:
     """``tdc-hil run``: one row per law. ``bus %`` is the load the run's frames made over the time that
     passed (simulated in lockstep, wall in realtime); ``nominal %`` the frame set's bits per tick at the
@@ -144,7 +153,7 @@ def render_tune(doc: dict[str, Any]) -> str:
     if doc.get("interrupted"):
         c = doc["cost"]
         return f"interrupted after {c['runs']} runs; run the same command again to resume ({doc['out']})"
-    key = {"max": "max_abs_error_rad", "mean": "mean_abs_error_rad", "rms": "rms_error_rad"}[doc["error"]]
+    key = error_key(doc["error"])
     rows = []
     for c in doc["candidates"]:
         noise = " / ".join(fmt(j["noise_ratio"], ".4f") for j in c["joints"]) if c["joints"] else "-"

@@ -18,7 +18,7 @@ from tdc_hil.errors import UserError
 from tdc_hil.study.figures import finish, new_figure, save
 from tdc_hil.study.naming import law_label
 from tdc_hil.study.report import md_table
-from tdc_hil.study.tables import fmt
+from tdc_hil.study.tables import error_key, fmt
 
 if TYPE_CHECKING:
     from matplotlib.figure import Figure
@@ -57,7 +57,7 @@ def step4_figure(doc: dict[str, Any]) -> Figure:
     fig = new_figure((10.0, 4.2))
     ax_noise, ax_err = fig.subplots(1, 2)
     n = _joints(doc)
-    key = {"max": "max_abs_error_rad", "mean": "mean_abs_error_rad", "rms": "rms_error_rad"}[doc["error"]]
+    key = error_key(doc["error"])
     chosen = doc["mbar"] if isinstance(doc["mbar"], list) else [doc["mbar"]]
     for j in range(n):
         pts = sorted(((_gain(c, "mbar", j), c["joints"][j]) for c in doc["step4"] if c["joints"]), key=lambda p: p[0])
@@ -88,7 +88,7 @@ def step5_figure(doc: dict[str, Any]) -> Figure:
     fig = new_figure((10.0, 4.2))
     ax_err, ax_noise = fig.subplots(1, 2)
     n = _joints(doc)
-    key = {"max": "max_abs_error_rad", "mean": "mean_abs_error_rad", "rms": "rms_error_rad"}[doc["error"]]
+    key = error_key(doc["error"])
     chosen = doc["gamma"] if isinstance(doc["gamma"], list) else [doc["gamma"]]
     for j in range(n):
         pts = sorted(((_gain(c, "gamma", j), c["joints"][j]) for c in doc["step5"] if c["joints"]),
@@ -143,7 +143,7 @@ def _joint_cells(c: dict[str, Any], key: str) -> list[str]:
 
 def render(doc: dict[str, Any], figures: Sequence[tuple[str, str]]) -> str:
     """``report.md`` of one procedure."""
-    key = {"max": "max_abs_error_rad", "mean": "mean_abs_error_rad", "rms": "rms_error_rad"}[doc["error"]]
+    key = error_key(doc["error"])
     s = doc["settings"]
     cost = doc["cost"]
     r, start = doc["result"], doc["start"]
@@ -195,7 +195,7 @@ def write_tune_report(doc: dict[str, Any], out_dir: Path) -> dict[str, Any]:
         out_dir.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
         raise UserError(f"--out {out_dir}: cannot create directory: {exc.strerror}") from exc
-    key = {"max": "max_abs_error_rad", "mean": "mean_abs_error_rad", "rms": "rms_error_rad"}[doc["error"]]
+    key = error_key(doc["error"])
     built = []
     if doc["procedure"] == "section 2.6":
         built += [("step4.png", "step 4: noise ratio and error against Mbar", step4_figure(doc)),
