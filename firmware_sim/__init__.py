@@ -1,1 +1,7 @@
-"""The simulated servo drive: friction-arm plant, sensors, drive state machine and CAN node."""
+"""The simulated servo drive: friction-arm plant, sensors, drive state machine and CAN node.
+
+Import rule: ``firmware_sim`` may import ``errors``, ``config``, ``wire``, ``laws`` and ``host`` of
+tdc_hil (the frame maps, the CANopen codec and the plant's own models it shares with the controller).
+A drive knows nothing of the controller that commands it: not its loop, its logs, its studies or its
+command line.
+"""

@@ -252,11 +252,13 @@ def cmd_tune(args: argparse.Namespace) -> int:
 def cmd_study(args: argparse.Namespace) -> int:
     from pathlib import Path
 
+    from tdc_hil.logs.progress import wanted
     from tdc_hil.study.studies import Context, run_study
 
     with StopFlag() as stop:
         doc = run_study(args.name, Context(Path(args.out or "logs/studies").absolute(), args.jobs, args.executor,
-                                           args.scheduler, args.force, stop, list(args.set or [])))
+                                           args.scheduler, args.force, stop, list(args.set or []),
+                                           progress=wanted(args.json)))
     for note in doc.get("notes", []):
         print(f"tdc-hil: note: {note}", file=sys.stderr)
     if args.json:

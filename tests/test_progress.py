@@ -127,3 +127,15 @@ def test_tune_shows_its_bar_on_a_terminal_and_none_with_json(tmp_path: Path) -> 
     status, _, shown = on_pty(*args, "--json")
     assert status == 2 and "noisy already at Mbar = 0.01" in shown, shown
     assert "cases" not in shown and "ticks" not in shown and len(shown.strip().splitlines()) == 1, shown
+
+
+def test_a_study_shows_its_bars_on_a_terminal_and_none_with_json(tmp_path: Path) -> None:
+    """``tdc-hil study tuning`` runs the tuner first: with 0.1 s candidates it stops at its first
+    (noisy already at the first Mbar, one line), which is enough to see whether a bar was drawn."""
+    args = ("study", "tuning", "--set", "experiment.duration=0.1", "--out", str(tmp_path))
+    status, _, shown = on_pty(*args)
+    assert status == 2 and "noisy already at Mbar = 0.01" in shown, shown
+    assert "1/1 cases" in shown and "100 ticks, lost 0" in shown, shown
+    status, _, shown = on_pty(*args, "--json")
+    assert status == 2 and "noisy already at Mbar = 0.01" in shown, shown
+    assert "cases" not in shown and "ticks" not in shown and len(shown.strip().splitlines()) == 1, shown

@@ -33,6 +33,7 @@ import numpy as np
 from tdc_hil.config.files import load_experiment
 from tdc_hil.errors import UserError
 from tdc_hil.logs import ticks as tick
+from tdc_hil.logs.progress import CaseProgress
 from tdc_hil.logs.reader import read_log
 from tdc_hil.study import theory
 from tdc_hil.study.curves import Mark, Series, law_color, law_series, parameter_figure, unstable
@@ -64,6 +65,8 @@ class Context:
     force: bool = False
     stop_requested: Callable[[], bool] = lambda: False
     overrides: list[str] = field(default_factory=list)
+    progress: bool = True
+    """a bar of each sweep's and tuning's cases on stderr (the command line: a terminal, no --json)"""
     notes: list[str] = field(default_factory=list)
     runs: int = 0
     ran: int = 0
@@ -72,9 +75,10 @@ class Context:
     def sweep(self, path: Path, overrides: Sequence[str] = (), mode: str = "lockstep") -> dict[str, Any]:
         """Run (or resume) one sweep file with ``overrides``; its ``--json`` document."""
         plan = plan_sweep(str(path), [*self.overrides, *overrides], str(self.out), mode)
+        bar = CaseProgress(len(plan.cases), plan.experiment, enabled=None if self.progress else False)
         doc = run_sweep(plan, jobs=self.jobs if mode == "lockstep" else 1, executor=self.executor if mode == "lockstep"
                         else "local", scheduler=self.scheduler, force=self.force, stop_requested=self.stop_requested,
-                        report=False)
+                        report=False, progress=bar)
         if doc["not_run"]:
             raise _Interrupted()
         self.notes.extend(doc["notes"])
@@ -488,7 +492,8 @@ def study_tuning(ctx: Context) -> dict[str, Any]:
     from tdc_hil.study.tune_report import best_so_far, cost_figure
 
     common = {"out": str(ctx.out / "tune"), "jobs": ctx.jobs, "executor": ctx.executor, "scheduler": ctx.scheduler,
-              "force": ctx.force, "stop_requested": ctx.stop_requested, "overrides": ctx.overrides}
+              "force": ctx.force, "stop_requested": ctx.stop_requested, "overrides": ctx.overrides,
+              "progress": ctx.progress}
     procedure = tune(str(S4), "tdcivf", TuneSettings(), **common)  # type: ignore[arg-type]
     if procedure.get("interrupted"):
         raise _Interrupted()
