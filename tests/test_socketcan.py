@@ -75,10 +75,12 @@ def test_lockstep_over_vcan0_equals_the_embedded_run() -> None:
 def test_every_reply_on_vcan0_is_stamped_after_its_command_under_load(tmp_path: Path) -> None:
     """Transmit stamps taken where the frame leaves, receive stamps the kernel's: on vcan0 a reply is
     never stamped before the command it answers, with both vCPUs kept busy (before the fix 632 of
-    6002 commands were stamped after their replies)."""
+    6002 commands were stamped after their replies). The two busy loops run at nice 10: they take every
+    idle moment of both vCPUs, and the run is preempted by them, but in the VM's emulation two loops at
+    the run's own priority starved it (its drive did not open the bus within 120 s)."""
     from test_bus_truth import replies_stamped_after_their_commands
 
-    hogs = [subprocess.Popen([sys.executable, "-c", "while True: pass"]) for _ in range(2)]
+    hogs = [subprocess.Popen([sys.executable, "-c", "import os; os.nice(10)\nwhile True: pass"]) for _ in range(2)]
     try:
         run = cli_json("run", "-e", str(S4), "-c", "pid", "--bus", CAN_CHANNEL, "--mode", "lockstep",
                        "--out", str(tmp_path), "--set", "experiment.duration=0.5", *VM_LIMITS, timeout=900)["runs"][0]
