@@ -16,9 +16,13 @@ def test_the_tree_keeps_the_import_rule() -> None:
 
 
 def test_every_package_says_its_job_and_its_import_rule() -> None:
+    """Each package's docstring states its rule, and the rule's first clause (up to ``;`` or ``.``)
+    names exactly the layers ``layout_rules.ALLOWED`` lets it import."""
     for pkg in ("config", "wire", "host", "laws", "loop", "logs", "study"):
         doc = (ROOT / "tdc_hil" / pkg / "__init__.py").read_text()
-        assert doc.startswith('"""') and "Import rule" in doc, pkg
+        assert doc.startswith('"""') and "Import rule:" in doc, pkg
+        rule = re.split(r"[;.]", doc.split("Import rule:", 1)[1], maxsplit=1)[0]
+        assert set(re.findall(r"``(\w+)``", rule)) - {pkg} == layout_rules.ALLOWED[pkg], (pkg, rule)
 
 
 def test_the_drive_package_says_its_job_and_its_import_rule() -> None:

@@ -2,6 +2,6 @@
 and the figures computed from a log.
 
 Logging is a listener: the loop hands ticks and frames to a sink defined here and never waits for
-the disk. Import rule: ``logs`` may import ``config``, ``wire``, ``laws`` and ``host``; it imports
-none of ``loop``, ``study`` or ``cli``.
+the disk. Import rule: ``logs`` may import ``errors``, ``config``, ``wire``, ``laws``, ``host``
+and ``version``; it imports none of ``loop``, ``study`` or ``cli``.
 """

@@ -6,6 +6,6 @@ enable) and ``cia402/`` (the CANopen CiA 402 master: SDO, configuration, NMT, th
 SYNC, TPDOs), ``measure``, ``controller`` (the tick loop), ``result``
 (the run's typed result), ``bench`` (where the drive runs: embedded, spawned, external) and
 ``session`` (``tdc-hil run``: laws in turn, one log each). Import rule: ``loop`` may import
-``config``, ``wire``, ``laws``, ``host``, ``logs`` and ``firmware_sim``; only ``study`` and ``cli``
-import ``loop``.
+``errors``, ``config``, ``wire``, ``laws``, ``host``, ``logs``, ``firmware_sim`` and ``version``; only
+``study``, ``api``, ``cli`` and the benchmarks import ``loop``.
 """
