@@ -2,7 +2,7 @@
 
 In-process over python-can's virtual bus (fast, every run), and as two processes over udp_multicast
 (``python -m firmware_sim --profile cia402``), which needs the private network namespace ``make test``
-runs in. The same checks over SocketCAN are in tests/test_socketcan.py.
+runs in. The same checks over SocketCAN (vcan0) are in tests/test_canopen_socketcan.py.
 """
 
 from __future__ import annotations

@@ -196,6 +196,78 @@ def test_boot_up_heartbeat_and_nmt_commands() -> None:
     assert isinstance(upload, sdo.UploadResponse) and upload.data == encode(DataType.UNSIGNED16, 100)
 
 
+def heartbeat_times(b: Bench, node: int, seconds: float, step: float = 0.001) -> list[float]:
+    """Let ``seconds`` of clock pass in ``step``s (the drive polled after each, as its loop does): the
+    times of ``node``'s heartbeats, from the start of the wait."""
+    b.take()
+    t0, times = b.clock.t, []
+    for k in range(1, round(seconds / step) + 1):
+        b.clock.t = t0 + k * step
+        b.drive.poll()
+        times += [round(k * step, 6) for i, _ in b.take() if i == 0x700 + node]
+    return times
+
+
+def heartbeat_syncs(b: Bench, syncs: int, step: float) -> dict[int, list[int]]:
+    """``syncs`` SYNCs ``step`` seconds of clock apart: after which of them (1, 2 ...) each node's
+    heartbeats went out."""
+    b.take()
+    out: dict[int, list[int]] = {1: [], 16: []}
+    for k in range(1, syncs + 1):
+        b.sync(step)
+        for i, _ in b.take():
+            if i in (0x701, 0x710):
+                out[i - 0x700].append(k)
+    return out
+
+
+@pytest.mark.parametrize("mode", ["realtime", "lockstep"])
+def test_a_new_heartbeat_time_written_by_sdo_changes_the_heartbeat_and_0_stops_it(mode: str) -> None:
+    """The producer heartbeat time 0x1017 (CiA 301 7.2.8.3.2.2): a new value written by SDO is the period
+    from the write on, 0 stops the heartbeat, a value again restarts it; each node has its own. By the
+    clock: realtime, and lockstep while no SYNC comes (here PRE-OPERATIONAL)."""
+    b = Bench(mode)
+    assert heartbeat_times(b, 1, 0.35) == [0.1, 0.2, 0.3]                    # 100 ms from the configuration
+    b.clock.t += 0.02
+    assert isinstance(b.write(0x1017, 0, DataType.UNSIGNED16, 250), sdo.DownloadResponse)
+    assert heartbeat_times(b, 1, 1.0) == [0.25, 0.5, 0.75, 1.0]               # 250 ms from the write on
+    assert heartbeat_times(b, 16, 0.3) == [0.03, 0.13, 0.23]                  # the F/T node keeps its 100 ms
+    upload = b.read(0x1017)
+    assert isinstance(upload, sdo.UploadResponse) and upload.data == encode(DataType.UNSIGNED16, 250)
+    b.clock.t += 0.1
+    b.write(0x1017, 0, DataType.UNSIGNED16, 0)
+    assert heartbeat_times(b, 1, 2.0) == []                                   # 0: no heartbeat
+    assert b.drive.next_event() < math.inf                                    # the F/T node's still goes
+    b.write(0x1017, 0, DataType.UNSIGNED16, 0, node=16)
+    assert heartbeat_times(b, 16, 1.0) == [] and b.drive.next_event() == math.inf   # nothing left to wake for
+    b.write(0x1017, 0, DataType.UNSIGNED16, 30)
+    assert heartbeat_times(b, 1, 0.1) == [0.03, 0.06, 0.09]                   # back, 30 ms from the write
+    b.nmt(NmtCommand.START, 1)
+    b.take()
+    b.clock.t += 0.03
+    b.drive.poll()
+    assert b.frames(0x701) == [b"\x05"]                                      # the state byte: OPERATIONAL
+
+
+def test_in_lockstep_a_new_heartbeat_time_counts_in_syncs_from_the_write() -> None:
+    """Lockstep, OPERATIONAL: the heartbeat goes every 0x1017 ms of simulated time, that many SYNCs of the
+    1 ms period, however fast or slowly the SYNCs come; a new value counts from the write, as the clock's
+    timer does; 0 stops it."""
+    b = Bench("lockstep")
+    b.nmt(NmtCommand.START)
+    assert heartbeat_syncs(b, 250, step=0.0001) == {1: [100, 200], 16: [100, 200]}   # a fast master
+    assert heartbeat_syncs(b, 70, step=0.01) == {1: [50], 16: [50]}       # a slow one: still 100 SYNCs
+    b.write(0x1017, 0, DataType.UNSIGNED16, 30)                           # 20 SYNCs after node 1's last
+    assert heartbeat_syncs(b, 100, step=0.0001) == {1: [30, 60, 90], 16: [80]}   # 30 SYNCs from the write on
+    b.write(0x1017, 0, DataType.UNSIGNED16, 0)
+    assert heartbeat_syncs(b, 300, step=0.01) == {1: [], 16: [80, 180, 280]}     # 0: none, by SYNC or by clock
+    b.write(0x1017, 0, DataType.UNSIGNED16, 7)
+    assert heartbeat_syncs(b, 22, step=0.0001) == {1: [7, 14, 21], 16: []}
+    b.write(0x1017, 0, DataType.UNSIGNED16, 0, node=16)
+    b.write(0x1017, 0, DataType.UNSIGNED16, 100, node=16)
+    assert heartbeat_syncs(b, 100, step=0.0001)[16] == [100]
+
+
 def test_reset_node_restores_the_dictionary_and_the_power_state() -> None:
     b = Bench()
     b.enable()

@@ -62,7 +62,7 @@ class SlaveNode:
         self.sdo_id = cob_id(Service.SDO_RX, node_id)
         self.last_sync: float | None = None
         self.sync_count: int | None = None
-        self.od.on_write(0x1017, 0, lambda _: self._schedule_heartbeat(self.clock()))
+        self.od.on_write(0x1017, 0, lambda _: self._restart_heartbeat())
         self.od.on_write(0x1003, 0, lambda _: self._clear_history())
 
     # -- NMT --------------------------------------------------------------------------------------
@@ -74,6 +74,12 @@ class SlaveNode:
         self.sync_count = None
         self.send(*nmt.encode_heartbeat(self.node_id, NmtState.BOOT_UP))
         self._enter(NmtState.PRE_OPERATIONAL)
+        self._restart_heartbeat()
+
+    def _restart_heartbeat(self) -> None:
+        """A producer heartbeat time (0x1017) from now on, by the clock and (lockstep) by SYNCs alike:
+        after boot-up, and when it is written (0: none)."""
+        self.syncs_since_heartbeat = 0
         self._schedule_heartbeat(self.clock())
 
     def _schedule_heartbeat(self, now: float) -> None:

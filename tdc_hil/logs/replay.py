@@ -29,6 +29,7 @@ from tdc_hil.laws import Measurement, make_law
 from tdc_hil.logs import ticks
 from tdc_hil.logs.metrics import error_metrics, percentiles_us
 from tdc_hil.logs.reader import RunLog, read_log
+from tdc_hil.wire.canopen import cobid
 from tdc_hil.wire.frames import Function, classify
 from tdc_hil.wire.ports import Port, is_virtual, open_bus, parse_bus_spec
 
@@ -87,16 +88,38 @@ REPLAY_PRIORITY = 50
 """How long replay listens before it sends: three heartbeat intervals of a tdc-hil node."""
 
 
-def frame_names(ids: set[int]) -> list[str]:
-    """``TORQUE_CMD node 1`` ... for the ids of our frame map; ``id 0x123`` for the rest."""
+def log_profile(log: RunLog) -> str:
+    """The drive profile the logged run spoke: ``drive.profile`` of its recorded (resolved) config;
+    ``tdc`` for a log that records none (written before there were profiles) or no config at all."""
+    try:
+        profile = log.config.get("drive", {}).get("profile", "tdc")
+    except (LogFileError, AttributeError):
+        return "tdc"
+    return profile if profile in ("tdc", "cia402") else "tdc"
+
+
+def frame_names(ids: set[int], profile: str = "tdc") -> list[str]:
+    """What each id is in the frame set of the log's ``profile``: ``TORQUE_CMD node 1 (0x201)`` ... for
+    tdc's frame map; for ``cia402`` the service and node of CiA 301's pre-defined connection set,
+    ``RPDO1 node 1 (0x201)``, ``TPDO1 node 16 (0x190)``, ``SYNC (0x080)``, ``NMT (0x000)``; ``id 0x123``
+    for an id the profile does not name."""
     out = []
     for fid in sorted(ids):
+        if profile == "cia402":
+            address = cobid.classify(fid)
+            if address is None:
+                out.append(f"id 0x{fid:03X}")
+            elif address.service in (cobid.Service.NMT, cobid.Service.SYNC):
+                out.append(f"{address.service.name} (0x{fid:03X})")
+            else:
+                out.append(f"{address.service.name} node {address.node} (0x{fid:03X})")
+            continue
         entry = classify(fid)
         out.append(f"{entry[0].name} node {entry[1]} (0x{fid:03X})" if entry else f"id 0x{fid:03X}")
     return out
 
 
-def nodes_answering(port: Port, ids: set[int], seconds: float) -> dict[int, str]:
+def nodes_answering(port: Port, ids: set[int], seconds: float, profile: str = "tdc") -> dict[int, str]:
     """Nodes already on the bus that the frames ``ids`` would impersonate: a frame with one of those
     ids (another master commanding, or the node itself answering), or a heartbeat from a node whose
     own frames they are (a command is the master's frame *to* a node, not the node's).
@@ -113,7 +136,7 @@ def nodes_answering(port: Port, ids: set[int], seconds: float) -> dict[int, str]
         if entry is not None and entry[0] is Function.HEARTBEAT and entry[1] in nodes:
             found[entry[1]] = f"node {entry[1]} is alive on the bus (its HEARTBEAT 0x{fid:03X})"
         elif fid in ids:
-            found[fid] = f"{frame_names({fid})[0]} is already being sent by another node"
+            found[fid] = f"{frame_names({fid}, profile)[0]} is already being sent by another node"
     return found
 
 
@@ -152,17 +175,19 @@ def replay_to_bus(path: str, bus_text: str, *, speed: float = 1.0, loop: bool = 
     offsets = [(f["ts_ns"] - t0) / 1e9 / speed for f in frames]
     items = [(f["id"], bytes(f["data"])) for f in frames]
     ids = {fid for fid, _ in items}
+    profile = log_profile(log)          # names the frames as the run's drive profile did
+    names = frame_names(ids, profile)
     port = open_bus(spec)
     lateness: list[float] = []
     scheduling = rt.current_scheduling()
     try:
         if listen > 0:
-            answering = nodes_answering(port, ids, listen)
+            answering = nodes_answering(port, ids, listen, profile)
             if answering:
                 raise UserError(f"replay onto {spec}: refusing to impersonate a live node: "
                                 f"{'; '.join(answering.values())} (replay the other --direction, or stop it)")
         say(f"replaying {len(items)} {direction} frames of {path} onto {spec} at {speed:g}x: "
-            f"{', '.join(frame_names(ids))}")
+            f"{', '.join(names)}")
         for note in rt.setup_realtime(realtime_priority, None):
             say(f"note: {note}")
         sent, loops = _send_paced(port, items, offsets, loop, stop_requested, max_loops, lateness)
@@ -170,7 +195,7 @@ def replay_to_bus(path: str, bus_text: str, *, speed: float = 1.0, loop: bool = 
         rt.restore_scheduling(scheduling)
         port.close()
     return {"mcap": path, "bus": str(spec), "direction": direction, "speed": speed, "frames_sent": sent,
-            "ids": frame_names(ids), "loops": loops, "lateness_us": percentiles_us(lateness),
+            "ids": names, "loops": loops, "lateness_us": percentiles_us(lateness),
             "duration_s": round(offsets[-1] if offsets else 0.0, 6)}
 
 
