@@ -41,6 +41,7 @@ import random
 from collections import Counter
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
+from math import isfinite
 from typing import Any, Literal
 
 import numpy as np
@@ -77,6 +78,10 @@ class Event(enum.Enum):
     FAULT = "fault"
     RESET = "reset"
 
+
+# The states under plain names for the per-command code: on Python 3.11 an Enum member read off its
+# class costs as much as a function call, and a command compares the state several times.
+_ENABLED, _FAULTED = DriveState.ENABLED, DriveState.FAULT
 
 TRANSITIONS: dict[tuple[DriveState, Event], DriveState] = {
     (DriveState.DISABLED, Event.ENABLE): DriveState.ENABLED,
@@ -189,7 +194,7 @@ class DriveNode:
         if nxt is None:
             return False
         self.state = nxt
-        if nxt is not DriveState.ENABLED:
+        if nxt is not _ENABLED:
             self.applied_torque = 0.0 if self.axes == 1 else [0.0] * self.axes
         return True
 
@@ -256,7 +261,7 @@ class DriveNode:
         """Whether the command with ``seq`` is acted on (see the module's doc: the master's stream, or
         the second of two consecutive commands of a master being taken on)."""
         c = self.counters
-        if self.state is DriveState.ENABLED and self.last_seq is not None:
+        if self.state is _ENABLED and self.last_seq is not None:
             delta = (seq - self.last_seq) & 0xFFFF
             if 0 < delta <= SEQ_WINDOW:
                 if delta > 1:
@@ -292,7 +297,10 @@ class DriveNode:
         cmd = cmds[0]
         if cmd is None:
             cmd = next(c for c in cmds if c is not None)
-        if not self._accept(cmd.seq):
+        last = self.last_seq
+        if self.state is _ENABLED and last is not None and (cmd.seq - last) & 0xFFFF == 1:
+            self._heard = cmd.seq      # the master's next command: _accept's common case, inline
+        elif not self._accept(cmd.seq):
             return
         cycle = self._cycle
         if cycle is not None:  # a lockstep period with the link impaired: the held torque acts until now
@@ -310,33 +318,42 @@ class DriveNode:
             self._poll_at = now + self.watchdog_timeout  # an enabled drive's watchdog may be due first
         # 2. state transitions requested by the control words (one state machine for all axes: they
         #    share one safe torque off; every axis must ask for ENABLE)
-        reset, enable = False, True   # (loops, not any()/all() over generators: this runs every tick)
-        for c in cmds:
-            if c is not None:
-                reset = reset or bool(c.control & FAULT_RESET)
-                enable = enable and bool(c.control & ENABLE)
-        if self.state is DriveState.FAULT and reset and not self.diverged:
+        if self.axes == 1:            # one axis: its own control word (no loop: this runs every tick)
+            reset, enable = cmd.control & FAULT_RESET != 0, cmd.control & ENABLE != 0
+        else:
+            reset, enable = False, True   # (loops, not any()/all() over generators)
+            for c in cmds:
+                if c is not None:
+                    reset = reset or bool(c.control & FAULT_RESET)
+                    enable = enable and bool(c.control & ENABLE)
+        if self.state is _FAULTED and reset and not self.diverged:
             self._fire(Event.RESET)
             self.fault_code = FaultCode.NONE
             self.flags &= ~WATCHDOG_FLAG
-        if enable is not (self.state is DriveState.ENABLED):   # ENABLED and asked to stay so: no transition
+        if enable is not (self.state is _ENABLED):   # ENABLED and asked to stay so: no transition
             self._fire(Event.ENABLE if enable else Event.DISABLE)
         # 3. the torque to apply, saturated per axis
         self.flags &= ~SATURATED
-        enabled = self.state is DriveState.ENABLED
-        limit = self._torque_limit
-        held = self.applied_torque if self.axes > 1 else (self.applied_torque,)
-        torques = []
-        for axis, c in enumerate(cmds):
+        enabled = self.state is _ENABLED
+        if self.axes == 1:            # one axis: the loop below for its one command, without the lists
             torque = 0.0
             if enabled:
-                torque = c.torque if c is not None else held[axis]
+                torque = cmd.torque
+                limit = self._torque_limit
                 if torque > limit or torque < -limit:
-                    torque = math.copysign(limit, torque)
-                    self.flags |= SATURATED
-                    self.counters.saturated += 1
-            torques.append(torque)
-        self.applied_torque = torques[0] if self.axes == 1 else torques
+                    torque = self._saturate(torque)
+            self.applied_torque = torque
+        else:
+            held = self.applied_torque
+            torques = []
+            for axis, c in enumerate(cmds):
+                torque = 0.0
+                if enabled:
+                    torque = c.torque if c is not None else held[axis]
+                    if torque > self._torque_limit or torque < -self._torque_limit:
+                        torque = self._saturate(torque)
+                torques.append(torque)
+            self.applied_torque = torques
         if cycle is not None:  # the rest of the period is cycle()'s
             cycle.seq = cmd.seq
             return
@@ -350,13 +367,19 @@ class DriveNode:
         if self.mode == "lockstep":
             self._lockstep_period(now)
 
+    def _saturate(self, torque: float) -> float:
+        """A torque beyond the limit: the limit, flagged SATURATED and counted."""
+        self.flags |= SATURATED
+        self.counters.saturated += 1
+        return math.copysign(self._torque_limit, torque)
+
     def _run_plant(self, dt: float) -> Any:
         """The applied torque for ``dt`` (the holding brake on unless ENABLED); the positions after it.
         A plant that diverged is not stepped again: it has no state left to step."""
-        brake = self.state is not DriveState.ENABLED and self._brake_when_disabled
+        brake = self.state is not _ENABLED and self._brake_when_disabled
         if self.axes == 1:
             if not self.diverged:
-                self.plant.advance(self.applied_torque, dt, brake=brake)
+                self.plant.advance(self.applied_torque, dt, brake)
             return (self.plant.position,)
         if not self.diverged:
             self.plant.advance(np.asarray(self.applied_torque), dt, brake=brake)
@@ -370,7 +393,7 @@ class DriveNode:
             return
         reach = self.encoder_range
         for p in positions:
-            if not (math.isfinite(p) and -reach <= p <= reach):
+            if not (isfinite(p) and -reach <= p <= reach):
                 self.diverged = True
                 self.fault(FaultCode.DIVERGED)
                 return
@@ -427,7 +450,7 @@ class DriveNode:
         finally:
             self._cycle = None
         positions = self._run_plant(self.period - cycle.done)
-        enabled = self.state is DriveState.ENABLED
+        enabled = self.state is _ENABLED
         self._check_plant(positions, enabled)
         if cycle.seq is not None:
             self._silent_periods = 0
@@ -438,12 +461,11 @@ class DriveNode:
                 self.fault(FaultCode.WATCHDOG)
         self._lockstep_period(self.clock())
 
-    def _status(self) -> int:
-        brake = self.state is not DriveState.ENABLED and self._brake_when_disabled
-        return int(self.state) | self.flags | (BRAKE if brake else 0)
-
     def _reply(self, seq: int, now: float, positions: Any) -> None:
-        status = self._status()
+        brake = self.state is not _ENABLED and self._brake_when_disabled
+        status = self.state | self.flags | (BRAKE if brake else 0)   # (an IntEnum | int is an int)
+        codec = self.codec
+        one = self.axes == 1   # one axis: no comprehensions (each is a function call: this runs every tick)
         if self.diverged:   # the last state the models could report, marked FAULT
             counts, force, moment = self._last_counts, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0)
         else:
@@ -451,11 +473,26 @@ class DriveNode:
                 force, moment = self.ft.read(self.plant.tip_torque)
             else:
                 force, moment = self.ft.read_tool(self.plant.end_effector_force, self.plant.tool_angle)
-            counts = self._last_counts = [self.encoder.read(pos) for pos in positions]
-        frames = [self.codec.encoder(node, seq, n, status) for node, n in zip(self.nodes, counts)]
+            counts = self._last_counts = ([self.encoder.read(positions[0])] if one else
+                                          [self.encoder.read(pos) for pos in positions])
+        if one and not self._inject:
+            # one axis, no fault injection (every tick of the chapter's runs): the path below without
+            # the list of frames
+            fid, data = codec.encoder(self.node, seq, counts[0], status)
+            try:
+                (ffid, fdata), (mfid, mdata) = codec.ft_frames(self.sensor_node, seq, force, moment)
+            except CodecError:
+                pass              # the path below says what happens then
+            else:
+                send = self.send
+                send(fid, data)
+                send(ffid, fdata)
+                send(mfid, mdata)
+                return
+        frames = ([codec.encoder(self.node, seq, counts[0], status)] if one else
+                  [codec.encoder(node, seq, n, status) for node, n in zip(self.nodes, counts)])
         try:
-            frames.append(self.codec.ft_force(self.sensor_node, seq, *force))
-            frames.append(self.codec.ft_torque(self.sensor_node, seq, *moment))
+            frames.extend(codec.ft_frames(self.sensor_node, seq, force, moment))
         except CodecError:   # a non-finite force: the plant has diverged after all
             self.diverged = True
             self.fault(FaultCode.DIVERGED)
@@ -463,8 +500,9 @@ class DriveNode:
             frames.append(self.codec.ft_force(self.sensor_node, seq, 0.0, 0.0, 0.0))
             frames.append(self.codec.ft_torque(self.sensor_node, seq, 0.0, 0.0, 0.0))
         if not self._inject:
+            send = self.send
             for fid, data in frames:
-                self.send(fid, data)
+                send(fid, data)
             return
         faults = self.cfg.drive.faults
         if faults.drop_pct > 0.0 and self.faults_rng.random() * 100.0 < faults.drop_pct:
@@ -484,7 +522,7 @@ class DriveNode:
     def next_event(self) -> float:
         """The clock time by which :meth:`poll` must run next."""
         t = self.next_heartbeat
-        if self.state is DriveState.ENABLED and self.last_command_time is not None:
+        if self.state is _ENABLED and self.last_command_time is not None:
             t = min(t, self.last_command_time + self.watchdog_timeout)
         if self._pending:
             t = min(t, self._pending[0][0])
@@ -521,7 +559,7 @@ class DriveNode:
         cooperatively serviced drive polls when it is next called; a drive that was itself stopped
         finds, when it runs again, commands that waited in its queue); from then on, torque off, so
         a command that comes after the expiry never resumes the old torque."""
-        if (self.state is DriveState.ENABLED and self.last_command_time is not None
+        if (self.state is _ENABLED and self.last_command_time is not None
                 and now - self.last_command_time > self.watchdog_timeout):
             if self.mode == "realtime":
                 held = self.applied_torque if self.axes == 1 else np.asarray(self.applied_torque)
@@ -531,7 +569,7 @@ class DriveNode:
 
     def heartbeat(self) -> None:
         """Life signs of the drive and its sensor; a faulted drive repeats its fault frame first."""
-        if self.state is DriveState.FAULT:
+        if self.state is _FAULTED:
             self._send_fault()
         # the node's clock: wall time, or in lockstep the simulated time (one period per command)
         elapsed = self.periods * self.period if self.mode == "lockstep" else self.clock() - self.started

@@ -75,6 +75,9 @@ class SubsteppedPlant(ABC):
 
     substep: float
     time: float
+    # (duration, substep, n, h) of the last advance: a run advances by one period at a time, so the
+    # split is computed once, not every period
+    _split: tuple[float, float, int, float] = (math.nan, math.nan, 1, 0.0)
 
     def advance(self, torque: Any, duration: float, brake: bool = False) -> None:
         if duration <= 0.0:
@@ -83,8 +86,10 @@ class SubsteppedPlant(ABC):
             self.time += duration
             self._braked()
             return
-        n, h = substeps(duration, self.substep)
-        self._integrate(torque, n, h)
+        split = self._split
+        if duration != split[0] or self.substep != split[1]:
+            split = self._split = (duration, self.substep, *substeps(duration, self.substep))
+        self._integrate(torque, split[2], split[3])
 
     @abstractmethod
     def _braked(self) -> None:
@@ -171,17 +176,21 @@ class FrictionArm(SubsteppedPlant):
         # the friction model's terms, bound to locals: this loop runs 10 times per control period
         band, breakaway, coulomb, viscous, stribeck = (f.sticking_band, f.breakaway, f.coulomb, f.viscous,
                                                         f.stribeck_velocity)
+        neg_band, neg_breakaway = -band, -breakaway
         wall = c.wall
         wall_at = wall.position if wall is not None else math.inf
         sin, copysign, exp = math.sin, math.copysign, math.exp
         th, thd, t = self.position, self.velocity, self.time
         acc = fric = 0.0
         stuck = self.stuck
+        env = ext = 0.0   # without a wall and a push they stay 0 (and are added all the same: to the bit)
+        varying = wall is not None or push is not None
         for _ in range(n):
-            env = self.wall_torque(th, thd) if th > wall_at else 0.0
-            ext = push_force(push, t) * length if push is not None else 0.0
+            if varying:
+                env = self.wall_torque(th, thd) if th > wall_at else 0.0
+                ext = push_force(push, t) * length if push is not None else 0.0
             net = torque - mgl * sin(th) - spring * th + env + ext
-            if -band < thd < band and -breakaway <= net <= breakaway:
+            if neg_band < thd < band and neg_breakaway <= net <= breakaway:
                 # Karnopp: stuck; static friction balances the net torque
                 thd = 0.0
                 fric = net
@@ -206,7 +215,7 @@ class FrictionArm(SubsteppedPlant):
         self.stuck = stuck
         self.position, self.velocity, self.time = th, thd, t
         self.acceleration, self.friction_torque = acc, fric
-        self.env_torque = self.wall_torque(th, thd)
+        self.env_torque = self.wall_torque(th, thd) if wall is not None else 0.0
         self.ext_torque = push_force(push, t) * length if push is not None else 0.0
 
     def _integrate_lugre(self, torque: float, n: int, h: float) -> None:

@@ -214,8 +214,17 @@ class ControlLaw(ABC):
             self.interaction_torque = m.interaction_torque
         else:
             self.interaction_torque = self._force_torque(m.position, m.force)
-        self.torque = clip(self._torque(), self.command_limit)
-        return self.torque
+        torque = self._torque()
+        limit = self.command_limit
+        if isinstance(torque, float):   # one joint: clip() inline (this runs every tick)
+            if torque > limit:
+                torque = float(limit)
+            elif torque < -limit:
+                torque = -float(limit)
+        else:
+            torque = clip(torque, limit)
+        self.torque = torque
+        return torque
 
     def _force_torque(self, position: Any, force: Any) -> Any:
         if self.link_lengths is None:

@@ -54,11 +54,12 @@ class Tdcivf(ControlLaw):
 
     def _torque(self) -> Any:
         _, thd_d, thdd_d = self.desired
-        thd = self.velocity
+        diff = self.diff                  # (self.velocity and self.acceleration, without the properties)
+        thd = diff.velocity
         u = thdd_d + self.kp * self.error + self.kv * (thd_d - thd) + self.inv_md * self.interaction_torque
         self.ideal_velocity = self.ideal_velocity + self.period * u          # eq. (23)
         self.sliding = self.ideal_velocity - thd                              # s, eq. (20)
-        self.tde_estimate = self.torque - self.mbar * self.acceleration       # tau(t-L) - Mbar thdd(t-L)
+        self.tde_estimate = self.torque - self.mbar * diff.acceleration       # tau(t-L) - Mbar thdd(t-L)
         self.injection_torque = self.mbar * u
         self.ivf_torque = self.mbar * self.gamma * self.sliding
         return self.tde_estimate + self.injection_torque + self.ivf_torque

@@ -63,6 +63,9 @@ class QuinticSegments:
         self.points = tuple(points)
         self.segment_duration = segment_duration
         self.end_time = segment_duration * (len(points) - 1)
+        # (q0, dq) of each segment, computed once (sample() runs every tick)
+        self._segments = tuple((q0, q1 - q0) for q0, q1 in zip(self.points, self.points[1:]))
+        self._last = len(self.points) - 2
 
     def sample(self, t: float) -> tuple[float, float, float]:
         if t <= 0.0:
@@ -70,9 +73,11 @@ class QuinticSegments:
         if t >= self.end_time:
             return self.points[-1], 0.0, 0.0
         big_t = self.segment_duration
-        i = min(int(t / big_t), len(self.points) - 2)
+        i = math.floor(t / big_t)   # (t > 0: int(), without the cost of calling a type)
+        if i > self._last:
+            i = self._last
         tau = (t - i * big_t) / big_t
-        q0, dq = self.points[i], self.points[i + 1] - self.points[i]
+        q0, dq = self._segments[i]
         tau2 = tau * tau
         tau3 = tau2 * tau
         pos = q0 + dq * (10.0 * tau3 - 15.0 * tau3 * tau + 6.0 * tau3 * tau2)

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
+import functools
 import os
 import signal
 import subprocess
@@ -21,10 +22,11 @@ import sys
 import tempfile
 import threading
 import time
+import types
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Literal
+from typing import Literal, cast
 
 import yaml
 
@@ -45,7 +47,7 @@ from tdc_hil.loop.tdc.profile import TdcProfile
 from tdc_hil.wire.busload import BusLoadMeter
 from tdc_hil.wire.embedded import embedded_channel, open_embedded
 from tdc_hil.wire.impairment import ImpairedPort, LockstepImpairedPort, RealtimeImpairedPort
-from tdc_hil.wire.ports import BusSpec, Port, open_bus
+from tdc_hil.wire.ports import BusSpec, FrameListener, Port, open_bus
 
 DriveMode = Literal["spawn", "external"]
 DRIVE_EXIT_GRACE = 2.0  # s a spawned drive has to exit on SIGTERM before it is killed
@@ -103,8 +105,7 @@ def embedded_drive(exp: Experiment, mode: Mode, clock: Clock,
     pump: Callable[[], None] | None = None
     thread = None
     if not threaded:
-        def pump() -> None:
-            loop.service(0.0)
+        pump = functools.partial(loop.service, 0.0)   # (no Python frame of its own: it runs every tick)
         if isinstance(node, DriveNode):
             if mode == "lockstep":
                 node.simulated_time_only()  # in the controller's process: no wall-clock timer
@@ -239,6 +240,16 @@ def run_one(exp: Experiment, controller: str, spec: BusSpec, mode: Mode, drive: 
         port.close()
 
 
+def frame_listener(listener: FrameListener) -> FrameListener:
+    """What a port calls for ``listener``: the bound ``__call__`` of an object whose class defines one
+    in Python (the interpreter calls a bound method at about a third of the cost of calling the object,
+    whose ``__call__`` it looks up through a type slot each time: four frames a tick), else itself."""
+    call = type(listener).__call__
+    if isinstance(call, types.FunctionType):   # a class's own, not type's
+        return cast(FrameListener, types.MethodType(call, listener))
+    return listener
+
+
 def make_profile(exp: Experiment, link: Link, mode: Mode) -> DriveProfile:
     """The experiment's drive profile (``drive.profile``) on ``link``."""
     if exp.drive.profile == "cia402":
@@ -252,17 +263,17 @@ def _run(exp: Experiment, law: ControlLaw, link: Link, mode: Mode, handle: Drive
     profile = make_profile(exp, link, mode)
     node = ControllerNode(exp, law, profile, link.clock, mode, None, stop_requested)
     meter = BusLoadMeter(BusLoadMeter.BATCH if mode == "realtime" else BusLoadMeter.LOCKSTEP_BATCH)
-    link.port.listeners.append(meter)
+    link.port.listeners.append(frame_listener(meter))
     node.idle_work.append(meter.maybe_settle)
     sink = sink_factory(node.fields, handle.pid) if sink_factory is not None else None
     logger_pid = None
     if sink is not None:
         node.sink = sink
         if isinstance(sink, McapSink):  # the log hears every frame too
-            link.port.listeners.append(sink)
+            link.port.listeners.append(frame_listener(sink))
             logger_pid = sink.pid
         elif isinstance(sink, SinkSet):  # the log and the live view, each hearing every frame
-            link.port.listeners.extend(sink.listeners)
+            link.port.listeners.extend(frame_listener(listener) for listener in sink.listeners)
             logger_pid = sink.pid
     scheduling = rt.current_scheduling()
     if mode == "realtime":

@@ -19,6 +19,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
+from math import isfinite
 from operator import attrgetter
 from typing import Literal, Protocol
 
@@ -104,6 +105,9 @@ class ControllerNode:
         error_of = attrgetter("error" if self.joints == 1 else "error_norm")
         measure = MeasurementSource(self.joints, self.lever_arm, cartesian=self.cartesian_force)
         sink = self.sink
+        stop_requested = self.stop_requested
+        command, await_reply, drive_fault = profile.command, profile.await_reply, profile.fault
+        step, at, update = law.step, measure.at, measure.update
         idle = (*self.idle_work, figures.fold)
         fault: str | None = None
         missed_in_row = 0
@@ -124,13 +128,13 @@ class ControllerNode:
                     else:
                         lateness = 0.0
                     t = k * period
-                    m = measure.at(t, stale)
-                    torque = law.step(m)
-                    if not all_finite(torque):
+                    m = at(t, stale)
+                    torque = step(m)
+                    if not (isfinite(torque) if isinstance(torque, float) else all_finite(torque)):
                         fault = f"controller computed a non-finite torque ({torque}) at t={t:.3f} s"
                         break
-                    sent = profile.command(torque)
-                    got = profile.await_reply(sent + reply_timeout)
+                    sent = command(torque)
+                    got = await_reply(sent + reply_timeout)
                     reply = profile.reply
                     if reply.positions is not None:
                         rtt = (got if got is not None else clock.now()) - sent
@@ -144,21 +148,21 @@ class ControllerNode:
                         # the wait: the controller was not there to take the reply in time
                         if lateness > stall or clock.now() - (sent + reply_timeout) > stall:
                             lost_while_stalled += 1
-                    measure.update(reply)
+                    update(reply)
                     if rows:
                         values = row(k, t, m, law, torque, lateness, rtt, profile.seq)
                         add(values[error_at], lateness, rtt)
                         sink.tick(values)
                     else:
                         add(error_of(law), lateness, rtt)
-                    fault = profile.fault()
+                    fault = drive_fault()
                     if fault is not None:
                         break
                     if missed_in_row >= max_missed:
                         fault = (f"drive node {exp.drive.node_id} lost: {missed_in_row} replies missed in a row "
                                  f"({missed_in_row * period * 1e3:.0f} ms) at t={t:.3f} s")
                         break
-                    if self.stop_requested():
+                    if stop_requested():
                         fault = "interrupted"
                         break
                     if realtime or not k & 15:   # lockstep: every 16th tick (the work comes in batches)

@@ -128,6 +128,8 @@ def _tables() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 
 
 _STUFF8, _STUFF7, _CRC8 = _tables()
+# the same tables as index-sized integers: gathers and arithmetic on them need no cast per batch
+_STUFF8_INDEX, _STUFF7_INDEX, _CRC8_INDEX = (t.astype(np.intp) for t in (_STUFF8, _STUFF7, _CRC8))
 _heads: dict[int, tuple[int, int, int, int]] = {}
 
 
@@ -148,25 +150,44 @@ def frame_bits_many(ids: np.ndarray, data: np.ndarray, dlc: np.ndarray) -> np.nd
     if ids.size == 0:
         return np.zeros(0, dtype=np.int64)
     keys = ids.astype(np.int64) | (dlc.astype(np.int64) << 32)
-    unique, inverse = np.unique(keys, return_inverse=True)
-    heads = np.array([_head_state(int(k)) for k in unique], dtype=np.int64).reshape(-1, 4)[inverse]
-    bits = heads[:, 0] + 8 * dlc.astype(np.int64) + 15 + TRAILER_BITS
-    stuffed = heads[:, 1].copy()
-    x = heads[:, 2] << 8                     # (state << 8) | stuffs of the last step
-    crc = heads[:, 3]
+    if int(ids.max()) < 0x800 and int(ids.min()) >= 0:
+        # standard ids without flags (every frame of the map): the distinct heads by a table of the
+        # 2^15 (id, dlc) pairs, not by sorting the batch
+        small = ids.astype(np.intp) | (dlc.astype(np.intp) << 11)
+        unique = np.flatnonzero(np.bincount(small, minlength=1 << 15))
+        index = np.empty(1 << 15, dtype=np.intp)
+        index[unique] = np.arange(unique.size)
+        inverse = index[small]
+        unique = (unique & 0x7FF) | ((unique >> 11) << 32)
+    else:
+        unique, inverse = np.unique(keys, return_inverse=True)
+    # (bits, stuff bits, run state, CRC) after the head, one contiguous column each
+    head_bits, stuffed, state, crc = (column[inverse] for column in
+                                      np.array([_head_state(int(k)) for k in unique], dtype=np.intp).T)
+    bits = head_bits + 8 * dlc.astype(np.intp) + 15 + TRAILER_BITS
+    row = state << 8                          # the run state's row of the stuffing table
+    words = np.ascontiguousarray(data).view(np.int64).ravel()   # each frame's 8 bytes, little-endian
+    stuff8, crc8 = _STUFF8_INDEX, _CRC8_INDEX
+    full = bool(dlc.min() == 8)               # every frame 8 bytes (the cyclic ones): no byte to skip
     for k in range(8):
-        byte = data[:, k].astype(np.int64)
-        active = dlc > k
-        nxt = _STUFF8[(x >> 8) * 256 + byte].astype(np.int64)
-        x = np.where(active, nxt, x & 0xF00)
-        stuffed += np.where(active, nxt & 0xFF, 0)
-        crc = np.where(active, ((crc << 8) & 0x7FFF) ^ _CRC8[((crc >> 7) ^ byte) & 0xFF], crc)
+        byte = (words >> (8 * k)) & 0xFF      # byte k of every frame
+        step = stuff8[row + byte]             # (run state after the byte << 8) | its stuff bits
+        step_crc = ((crc << 8) & 0x7FFF) ^ crc8[((crc >> 7) ^ byte) & 0xFF]
+        if full:
+            row = step & 0xFF00
+            stuffed += step & 0xFF
+            crc = step_crc
+        else:
+            active = dlc > k
+            row = np.where(active, step & 0xFF00, row)
+            stuffed += np.where(active, step & 0xFF, 0)
+            crc = np.where(active, step_crc, crc)
     # the 15 CRC bits: their top 8, then the low 7
-    x = _STUFF8[(x >> 8) * 256 + (crc >> 7)].astype(np.int64)
-    stuffed += x & 0xFF
-    x = _STUFF7[(x >> 8) * 128 + (crc & 0x7F)].astype(np.int64)
-    stuffed += x & 0xFF
-    total: np.ndarray = bits + stuffed
+    step = stuff8[row + (crc >> 7)]
+    stuffed += step & 0xFF
+    step = _STUFF7_INDEX[((step >> 8) << 7) + (crc & 0x7F)]
+    stuffed += step & 0xFF
+    total: np.ndarray = (bits + stuffed).astype(np.int64, copy=False)
     return total
 
 
@@ -201,15 +222,15 @@ class BusLoadMeter:
 
     def __call__(self, ts: float, fid: int, data: bytes, is_tx: bool) -> None:
         # only buffering here: this runs for every frame inside the loop
-        if not self.counting:
-            return
-        if not self._data:
-            self._batch_first = ts
-        self._ids.append(fid)
-        self._data.append(data)
-        self.last_ts = ts
-        if len(self._data) >= self.LIMIT:
-            self.settle()
+        if self.counting:
+            buffered = self._data
+            if not buffered:
+                self._batch_first = ts
+            self._ids.append(fid)
+            buffered.append(data)
+            self.last_ts = ts
+            if len(buffered) >= self.LIMIT:
+                self.settle()
 
     def start(self) -> None:
         """Count from now on only (what came before is forgotten)."""
@@ -242,7 +263,10 @@ class BusLoadMeter:
             raw = b"".join(d if len(d) == 8 else d[:8].ljust(8, b"\0") for d in datas)
             np.minimum(dlc, 8, out=dlc)
         data = np.frombuffer(raw, dtype=np.uint8).reshape(-1, 8)
-        bits = frame_bits_many((ids & ~RTR_FLAG)[keep], data[keep], dlc[keep])
+        if keep.all():   # no error frame (the embedded bench's and the cyclic case): no copies
+            bits = frame_bits_many(ids & ~RTR_FLAG, data, dlc)
+        else:
+            bits = frame_bits_many((ids & ~RTR_FLAG)[keep], data[keep], dlc[keep])
         self.bits += int(bits.sum())
         self.frames += int(keep.sum())
         self._ids = array("Q")

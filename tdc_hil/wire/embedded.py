@@ -20,9 +20,10 @@ import time
 from tdc_hil.errors import BusFailure
 from tdc_hil.wire.ports import BusSpec, Frame, FrameListener
 
-_links: dict[str, list[queue.SimpleQueue[Frame]]] = {}
+_links: dict[str, list[EmbeddedPort]] = {}
 _links_lock = threading.Lock()
 _counter = itertools.count()
+_time = time.time
 
 
 def embedded_channel() -> str:
@@ -37,29 +38,38 @@ def open_embedded(channel: str) -> EmbeddedPort:
     return EmbeddedPort(link, channel)
 
 
+def _connect(link: list[EmbeddedPort]) -> None:
+    """Each port of ``link`` sends to the inboxes of the others (set when a port joins or leaves, so a
+    send does not look for itself among them)."""
+    for port in link:
+        port._peers = tuple(other._inbox for other in link if other is not port)
+
+
 class EmbeddedPort:
     """A :class:`~tdc_hil.wire.ports.Port` on an in-process bus."""
 
-    def __init__(self, link: list[queue.SimpleQueue[Frame]], channel: str) -> None:
+    def __init__(self, link: list[EmbeddedPort], channel: str) -> None:
         self.spec = BusSpec("virtual", channel, "")
         self.listeners: list[FrameListener] = []
         self.closed = False
         self._inbox: queue.SimpleQueue[Frame] = queue.SimpleQueue()
+        self._peers: tuple[queue.SimpleQueue[Frame], ...] = ()   # the other ports' inboxes
         self._link = link
         with _links_lock:
-            link.append(self._inbox)
+            link.append(self)
+            _connect(link)
 
     def send(self, arbitration_id: int, data: bytes) -> float:
         if self.closed:
             raise BusFailure(f"bus {self.spec}: send on a closed port")
-        ts = time.time()
-        frame = (arbitration_id, bytes(data), ts)
-        inbox = self._inbox
-        for q in self._link:
-            if q is not inbox:
-                q.put(frame)
+        ts = _time()
+        if data.__class__ is not bytes:   # a copy of anything mutable (bytes() itself costs 0.1 us a frame)
+            data = bytes(data)
+        frame = (arbitration_id, data, ts)
+        for q in self._peers:
+            q.put(frame)
         for listener in self.listeners:
-            listener(ts, arbitration_id, frame[1], True)
+            listener(ts, arbitration_id, data, True)
         return ts
 
     def recv(self, timeout: float | None) -> Frame | None:
@@ -84,8 +94,10 @@ class EmbeddedPort:
         if not self.closed:
             self.closed = True
             with _links_lock:
-                if self._inbox in self._link:
-                    self._link.remove(self._inbox)
+                if self in self._link:
+                    self._link.remove(self)
+                    _connect(self._link)
+                self._peers = ()
                 if not self._link:
                     for name, link in list(_links.items()):
                         if link is self._link:

@@ -50,6 +50,7 @@ import math
 import struct
 from collections.abc import Callable
 from dataclasses import dataclass
+from math import isfinite
 from typing import NamedTuple
 
 from tdc_hil.errors import CodecError
@@ -98,6 +99,9 @@ class Status(enum.IntFlag):
     BRAKE = 0x08            # holding brake engaged
     WATCHDOG = 0x10         # the last fault was the command watchdog
 
+
+# plain ints of the ids' function codes for the hot paths (an IntEnum member is a lookup and a conversion)
+_FAULT, _ENCODER, _TORQUE_CMD, _FT_FORCE, _FT_TORQUE, _HEARTBEAT = (int(f) for f in Function)
 
 STATE_MASK = 0x03
 HEARTBEAT_LOCKSTEP = 0x80  # heartbeat state byte: the node runs the lockstep clock
@@ -150,10 +154,14 @@ class Scale:
 
 INT16 = (-(1 << 15), (1 << 15) - 1)
 INT32 = (-(1 << 31), (1 << 31) - 1)
+_INT16_MIN, _INT16_MAX = INT16
+_INT32_MIN, _INT32_MAX = INT32
 
 TORQUE_SCALE = Scale(1e-5, "Nm", *INT32)
+_TORQUE_LSB = TORQUE_SCALE.lsb
 FORCE_SCALE = Scale(0.02, "N", *INT16)
 MOMENT_SCALE = Scale(0.001, "Nm", *INT16)
+_FORCE_LSB, _MOMENT_LSB = FORCE_SCALE.lsb, MOMENT_SCALE.lsb
 
 
 @dataclass(frozen=True)
@@ -246,8 +254,6 @@ def _crc8_table(poly: int = 0x1D) -> bytes:
 
 
 _CRC_TABLE = _crc8_table()
-# two bytes a step: _CRC_PAIRS[(u << 8) | b] = T[T[u] ^ b], u = the state xor the first byte (64 KiB)
-_CRC_PAIRS = bytes(_CRC_TABLE[_CRC_TABLE[u] ^ b] for u in range(256) for b in range(256))
 
 
 def crc8(data: bytes) -> int:
@@ -259,20 +265,53 @@ def crc8(data: bytes) -> int:
     return c ^ 0xFF
 
 
-_ID_CRC: dict[int, int] = {}
+# The frame CRC covers 9 bytes: the id (2, little-endian) and payload bytes 0-6. A CRC is affine over
+# GF(2): the CRC of a message is a constant (the init's and the xorout's part) xor one term per byte,
+# each byte's term depending only on its value and its position. With the terms of two neighbouring
+# bytes xor-ed into one table indexed by their little-endian 16-bit value, the CRC of a frame is four
+# table lookups on 16-bit fields and one on byte 6 (slicing-by-n, the way fast CRCs are computed in C):
+#
+#   crc = _CRC_ID[id & 0xFFFF] ^ _CRC_B01[u16 of bytes 0-1] ^ _CRC_B23[bytes 2-3] ^ _CRC_B45[bytes 4-5]
+#         ^ _CRC_B6[byte 6]
+#
+# (_CRC_ID carries the constant). The hot encoders and decoders (TORQUE_CMD, ENCODER: an int32, a u16
+# and a u8 before the CRC) compute it from the fields they pack or unpacked, written out where they do
+# (the int32's two 16-bit halves, two's complement: value & 0xFFFF and (value >> 16) & 0xFFFF; then the
+# u16 and the u8), with no slicing of bytes; :func:`_frame_crc` from the payload's bytes.
+# tests/test_frames.py checks both against a bitwise CRC.
+def _byte_terms() -> list[bytes]:
+    """The term of a byte at each of the 9 positions: a byte followed by k zero bytes goes through the
+    (linear) table k + 1 times."""
+    terms = [bytes(_CRC_TABLE)]                       # position 8 (payload byte 6)
+    for _ in range(8):
+        terms.append(terms[-1].translate(_CRC_TABLE))  # one zero byte more behind it
+    return terms[::-1]
+
+
+def _pair_table(lo: bytes, hi: bytes, constant: int = 0) -> bytes:
+    """t[(h << 8) | l] = lo[l] ^ hi[h] ^ constant: 256 rows of 256, each row ``lo`` xor one repeated byte
+    (a 256-byte xor as one big integer: a few ms at import instead of 65 536 Python steps)."""
+    row = int.from_bytes(lo, "little")
+    ones = int.from_bytes(b"\x01" * 256, "little")
+    return b"".join((row ^ (hi[h] ^ constant) * ones).to_bytes(256, "little") for h in range(256))
+
+
+_TERMS = _byte_terms()
+_CRC_INIT = 0xFF
+for _ in range(9):
+    _CRC_INIT = _CRC_TABLE[_CRC_INIT]
+_CRC_ID = _pair_table(_TERMS[0], _TERMS[1], _CRC_INIT ^ 0xFF)   # the init through 9 bytes, and the xorout
+_CRC_B01 = _pair_table(_TERMS[2], _TERMS[3])
+_CRC_B23 = _pair_table(_TERMS[4], _TERMS[5])
+_CRC_B45 = _pair_table(_TERMS[6], _TERMS[7])
+_CRC_B6 = _TERMS[8]
+del _TERMS
 
 
 def _frame_crc(arbitration_id: int, head7: bytes) -> int:
-    """:func:`crc8` of the id (2 bytes, little-endian) and ``head7``: the id's part once per id, the
-    payload two bytes a table lookup (this runs for every frame, both ways)."""
-    c = _ID_CRC.get(arbitration_id)
-    if c is None:
-        c = _ID_CRC[arbitration_id] = _CRC_PAIRS[((0xFF ^ (arbitration_id & 0xFF)) << 8) | ((arbitration_id >> 8) & 0xFF)]
-    pairs = _CRC_PAIRS
-    c = pairs[((c ^ head7[0]) << 8) | head7[1]]
-    c = pairs[((c ^ head7[2]) << 8) | head7[3]]
-    c = pairs[((c ^ head7[4]) << 8) | head7[5]]
-    return _CRC_TABLE[c ^ head7[6]] ^ 0xFF
+    """:func:`crc8` of the id (2 bytes, little-endian) and ``head7``, the payload's bytes 0-6."""
+    return (_CRC_ID[arbitration_id & 0xFFFF] ^ _CRC_B01[head7[0] | head7[1] << 8]
+            ^ _CRC_B23[head7[2] | head7[3] << 8] ^ _CRC_B45[head7[4] | head7[5] << 8] ^ _CRC_B6[head7[6]])
 
 
 # ----------------------------------------------------------------------------- decoded values
@@ -331,6 +370,13 @@ class Heartbeat(NamedTuple):
 
 Decoded = TorqueCommand | Encoder | FtForce | FtTorque | DriveFault | Heartbeat
 
+# The hot decoders (a tick's four frames) build their values with tuple.__new__: a NamedTuple's own
+# __new__ is a Python function around exactly this call, and costs as much again.
+_tuple_new = tuple.__new__
+# round() of a float (every scaled field the hot encoders write: a quotient, so always a float): the
+# builtin looks its argument's __round__ up on each call, a third of its cost.
+_round = float.__round__
+
 
 def frame_id(function: Function, node: int) -> int:
     nodes = SENSOR_NODES if function in (Function.FT_FORCE, Function.FT_TORQUE) else range(1, 32)
@@ -362,18 +408,31 @@ class Codec:
         self.position_scale = Scale(self.rad_per_count, "rad", *INT32)
 
     # -- encoders --------------------------------------------------------------------------
+    # (TORQUE_CMD, ENCODER, FT_FORCE and FT_TORQUE run four times a tick on the embedded bench: plain
+    # int ids, the scalings' arithmetic inline, and the CRC from the fields by the tables, written out:
+    # a call would cost half as much again)
     def torque_command(self, node: int, seq: int, torque: float, control: int) -> tuple[int, bytes]:
-        fid = int(Function.TORQUE_CMD) + node
-        raw = TORQUE_SCALE.to_raw(torque, "torque")
-        head = _S_TORQUE.pack(raw, seq & 0xFFFF, control & 0xFF, 0)[:7]
-        return fid, head + bytes((_frame_crc(fid, head),))
+        fid = _TORQUE_CMD + node
+        if not isfinite(torque):
+            raise CodecError(f"torque: cannot encode non-finite value {torque}")
+        raw = _round(torque / _TORQUE_LSB)         # Scale.to_raw of TORQUE_SCALE
+        if raw < _INT32_MIN or raw > _INT32_MAX:
+            TORQUE_SCALE.to_raw(torque, "torque")  # raises its out-of-range error
+        seq &= 0xFFFF
+        control &= 0xFF
+        crc = (_CRC_ID[fid & 0xFFFF] ^ _CRC_B01[raw & 0xFFFF] ^ _CRC_B23[(raw >> 16) & 0xFFFF]
+               ^ _CRC_B45[seq] ^ _CRC_B6[control])
+        return fid, _S_TORQUE.pack(raw, seq, control, crc)
 
     def encoder(self, node: int, seq: int, counts: int, status: int) -> tuple[int, bytes]:
-        fid = int(Function.ENCODER) + node
-        if not INT32[0] <= counts <= INT32[1]:
+        fid = _ENCODER + node
+        if not _INT32_MIN <= counts <= _INT32_MAX:
             raise CodecError(f"encoder: {counts} counts outside int32")
-        head = _S_ENCODER.pack(counts, seq & 0xFFFF, status & 0xFF, 0)[:7]
-        return fid, head + bytes((_frame_crc(fid, head),))
+        seq &= 0xFFFF
+        status &= 0xFF
+        crc = (_CRC_ID[fid & 0xFFFF] ^ _CRC_B01[counts & 0xFFFF] ^ _CRC_B23[(counts >> 16) & 0xFFFF]
+               ^ _CRC_B45[seq] ^ _CRC_B6[status])
+        return fid, _S_ENCODER.pack(counts, seq, status, crc)
 
     def ft_force(self, node: int, seq: int, fx: float, fy: float, fz: float) -> tuple[int, bytes]:
         return int(Function.FT_FORCE) + node, _S_FT.pack(
@@ -382,6 +441,25 @@ class Codec:
     def ft_torque(self, node: int, seq: int, mx: float, my: float, mz: float) -> tuple[int, bytes]:
         return int(Function.FT_TORQUE) + node, _S_FT.pack(
             _sat(mx, MOMENT_SCALE, "mx"), _sat(my, MOMENT_SCALE, "my"), _sat(mz, MOMENT_SCALE, "mz"), seq & 0xFFFF)
+
+    def ft_frames(self, node: int, seq: int, force: tuple[float, float, float],
+                  moment: tuple[float, float, float]) -> tuple[tuple[int, bytes], tuple[int, bytes]]:
+        """:meth:`ft_force` and :meth:`ft_torque` of one reading, in one call (the drive's reply, every
+        tick): the same frames, and the same error for a field that cannot be encoded."""
+        fx, fy, fz = force
+        mx, my, mz = moment
+        try:
+            a, b, c = _round(fx / _FORCE_LSB), _round(fy / _FORCE_LSB), _round(fz / _FORCE_LSB)
+            d, e, f = _round(mx / _MOMENT_LSB), _round(my / _MOMENT_LSB), _round(mz / _MOMENT_LSB)
+        except (ValueError, OverflowError):   # NaN or an infinity: the two encoders say which
+            return self.ft_force(node, seq, fx, fy, fz), self.ft_torque(node, seq, mx, my, mz)
+        lo, hi = _INT16_MIN, _INT16_MAX
+        if not (lo <= a <= hi and lo <= b <= hi and lo <= c <= hi and lo <= d <= hi and lo <= e <= hi
+                and lo <= f <= hi):   # beyond full scale: saturated, as _sat does (comparisons: min()
+            # and max() cost more than the rest of this method)
+            a, b, c, d, e, f = (lo if r < lo else hi if r > hi else r for r in (a, b, c, d, e, f))
+        seq &= 0xFFFF
+        return (_FT_FORCE + node, _S_FT.pack(a, b, c, seq)), (_FT_TORQUE + node, _S_FT.pack(d, e, f, seq))
 
     def fault(self, node: int, code: int, state: int, flags: int, seq: int, detail: int) -> tuple[int, bytes]:
         fid = int(Function.FAULT) + node
@@ -400,7 +478,7 @@ class Codec:
     # -- conversions -----------------------------------------------------------------------
     def counts(self, position: float) -> int:
         """Encoder quantisation: the count nearest to ``position`` (rad)."""
-        return round(position / self.rad_per_count)
+        return _round(position / self.rad_per_count)
 
     def position(self, counts: int) -> float:
         return counts * self.rad_per_count
@@ -425,35 +503,44 @@ class Codec:
         if len(data) != DLC:
             raise _bad_length(fid, data)
         counts, seq, status, crc = _S_ENCODER.unpack(data)
-        if crc != _frame_crc(fid, data):
+        if crc != (_CRC_ID[fid & 0xFFFF] ^ _CRC_B01[counts & 0xFFFF] ^ _CRC_B23[(counts >> 16) & 0xFFFF]
+                   ^ _CRC_B45[seq] ^ _CRC_B6[status]):   # the CRC by the tables
             raise CodecError(f"ENCODER 0x{fid:03X}: bad crc", "crc")
         if status & STATE_MASK > _STATE_MAX:
             raise CodecError(f"ENCODER 0x{fid:03X}: bad state {status & STATE_MASK}", "content")
-        return Encoder(fid - 0x180, seq, counts, status)
+        return _tuple_new(Encoder, (fid - _ENCODER, seq, counts, status))
 
     def decode_force(self, fid: int, data: bytes) -> FtForce:
         if len(data) != DLC:
             raise _bad_length(fid, data)
         fx, fy, fz, seq = _S_FT.unpack(data)
-        lsb = FORCE_SCALE.lsb
-        return FtForce(fid - 0x280, seq, fx * lsb, fy * lsb, fz * lsb)
+        lsb = _FORCE_LSB
+        return _tuple_new(FtForce, (fid - _FT_FORCE, seq, fx * lsb, fy * lsb, fz * lsb))
 
     def decode_moment(self, fid: int, data: bytes) -> FtTorque:
         if len(data) != DLC:
             raise _bad_length(fid, data)
         mx, my, mz, seq = _S_FT.unpack(data)
-        lsb = MOMENT_SCALE.lsb
-        return FtTorque(fid - 0x300, seq, mx * lsb, my * lsb, mz * lsb)
+        lsb = _MOMENT_LSB
+        return _tuple_new(FtTorque, (fid - _FT_TORQUE, seq, mx * lsb, my * lsb, mz * lsb))
+
+    def ft_seq(self, fid: int, data: bytes) -> int:
+        """The seq an FT_FORCE or FT_TORQUE frame echoes, with the decoders' check of its length: for
+        a receiver that acts on an F/T frame only with the seq it awaits (without decoding the rest)."""
+        if len(data) != DLC:
+            raise _bad_length(fid, data)
+        return data[6] | data[7] << 8
 
     def decode_command(self, fid: int, data: bytes) -> TorqueCommand:
         if len(data) != DLC:
             raise _bad_length(fid, data)
         raw, seq, control, crc = _S_TORQUE.unpack(data)
-        if crc != _frame_crc(fid, data):
+        if crc != (_CRC_ID[fid & 0xFFFF] ^ _CRC_B01[raw & 0xFFFF] ^ _CRC_B23[(raw >> 16) & 0xFFFF]
+                   ^ _CRC_B45[seq] ^ _CRC_B6[control]):   # the CRC by the tables
             raise CodecError(f"TORQUE_CMD 0x{fid:03X}: bad crc", "crc")
         if control & ~CONTROL_MASK:
             raise CodecError(f"TORQUE_CMD 0x{fid:03X}: unknown control bits 0x{control:02X}", "content")
-        return TorqueCommand(fid - 0x200, seq, raw * TORQUE_SCALE.lsb, control)
+        return _tuple_new(TorqueCommand, (fid - _TORQUE_CMD, seq, raw * _TORQUE_LSB, control))
 
     def decode_fault(self, fid: int, data: bytes) -> DriveFault:
         if len(data) != DLC:

@@ -14,6 +14,8 @@ from tdc_hil.loop.tdc import bringup
 from tdc_hil.loop.tdc.replies import ReplyTracker
 from tdc_hil.wire.frames import ENABLE, STATE_MASK, Codec, DriveState, FaultCode
 
+_ENABLED = int(DriveState.ENABLED)
+
 
 class TdcProfile:
     """The bench's own frame set against ``exp``'s drive nodes (one per joint) and F/T sensor."""
@@ -30,10 +32,15 @@ class TdcProfile:
         self.tracker = ReplyTracker(self.codec, self.nodes, d.ft_sensor.node_id, exp.uses_late_replies)
         self.notes: list[str] = []
         self.seq = 0
+        # bound once: a bound method read off its object is a new object each time (every tick)
+        self._encode = self.codec.torque_command
+        self._take = self.tracker.take
 
     @property
     def reply(self) -> Reply:
-        return self.tracker.sample
+        tracker = self.tracker
+        # without late replies the sample is always the awaited reply (read every tick: one property less)
+        return tracker.sample if tracker.use_late else tracker.reply
 
     def bring_up(self, stop_requested: Callable[[], bool]) -> None:
         runtime = self.exp.runtime
@@ -45,10 +52,15 @@ class TdcProfile:
         self.seq = seq = (self.seq + 1) & 0xFFFF
         tracker = self.tracker
         tracker.expect(seq)
-        encode, send, sent = self.codec.torque_command, self.link.send, tracker.sent_crcs
+        encode, send, sent = self._encode, self.link.send, tracker.sent_crcs
+        if isinstance(torques, float):   # one joint's torque: the loop below for its one axis
+            fid, data = encode(self.nodes[0], seq, torques, ENABLE)
+            sent[0][seq] = crc32(data)             # ReplyTracker.sent, inlined: this runs every tick
+            send(fid, data)
+            return self.link.clock.now()
         for axis, (node, tau) in enumerate(zip(self.nodes, as_list(torques))):
             fid, data = encode(node, seq, tau, ENABLE)
-            sent[axis][seq] = crc32(data)          # ReplyTracker.sent, inlined: this runs every tick
+            sent[axis][seq] = crc32(data)
             send(fid, data)
         return self.link.clock.now()
 
@@ -63,7 +75,7 @@ class TdcProfile:
         return self.link.clock.now()
 
     def await_reply(self, until: float) -> float | None:
-        return self.link.receive_until(until, self.tracker.take)
+        return self.link.receive_until(until, self._take)
 
     def fault(self) -> str | None:
         t = self.tracker
@@ -75,7 +87,7 @@ class TdcProfile:
                       else f" (velocity {f.detail / 100:.2f} rad/s)" if f.code == FaultCode.OVERSPEED else "")
             return f"drive node {self.nodes[0]} faulted: {bringup.fault_name(f.code)}{detail}"
         enc = t.encoder
-        if enc is not None and enc.status & STATE_MASK != DriveState.ENABLED:
+        if enc is not None and enc.status & STATE_MASK != _ENABLED:
             return f"drive node {self.nodes[0]} left ENABLED (state {DriveState(enc.status & STATE_MASK).name})"
         return None
 

@@ -30,7 +30,6 @@ from __future__ import annotations
 
 import zlib
 from array import array
-from collections import Counter
 from collections.abc import Callable
 
 from tdc_hil.errors import CodecError
@@ -53,6 +52,9 @@ COUNTER_KEYS = ("replies", "late_replies", "duplicate_replies", "future_replies"
                 "saturated_replies", "bad_frames", "bad_crc", "bad_length", "bad_content", "unknown_frames",
                 "foreign_frames", "foreign_commands", "copied_commands", "heartbeats", "duplicate_heartbeats",
                 "fault_frames", "id_conflicts")
+# the functions the reply handlers name every tick (on Python 3.11 an Enum member read off its class
+# costs as much as a function call)
+_ENCODER, _FT_FORCE, _FT_TORQUE = Function.ENCODER, Function.FT_FORCE, Function.FT_TORQUE
 HEARTBEAT_GAP = 8
 """Heartbeats of one node that may be lost in a row before a counter jump is taken for a second node."""
 
@@ -64,7 +66,9 @@ class ReplyTracker:
         self.codec = codec
         self.nodes = nodes
         self.sensor_node = sensor_node
-        self.counters: Counter[str] = Counter()
+        # every counter from 0 (a plain dict: a Counter's += costs three times as much, once a tick)
+        self.counters: dict[str, int] = dict.fromkeys(COUNTER_KEYS, 0)
+        self._position = codec.position   # (bound once, not on every reply)
         self.reply = Reply()
         # the drive's state as its frames say it
         self.drive_state: int | None = None
@@ -114,7 +118,10 @@ class ReplyTracker:
                 self._used_seq = self._late_seq
             self._late_reply = None
         self._want_seq = seq
-        self.reply = Reply()
+        # the reply is reset in place, not made anew (the loop reads it within the tick it belongs to;
+        # making an object of a Python class costs as much as the rest of this method)
+        reply = self.reply
+        reply.positions = reply.force = None
         self.encoder = self.moment = None
         self._force = None
         n = len(self.nodes)
@@ -185,18 +192,24 @@ class ReplyTracker:
             first = self._encoders[axis]
             if first is None:
                 self._take_encoder(value, axis)
-                return self.reply.force is not None and self.reply.positions is not None
+                reply = self.reply
+                return reply.force is not None and reply.positions is not None
             self._duplicate(first, value, f"ENCODER 0x{fid:03X}")
             return self.complete
-        return self._take_reply(fid, Function.ENCODER, value)
+        return self._take_reply(fid, _ENCODER, value)
 
     def _moment_frame(self, fid: int, data: bytes) -> bool:
         """The F/T sensor's FT_TORQUE (logged, not awaited; straight from :meth:`take`)."""
         try:
+            seq = self.codec.ft_seq(fid, data)
+            if not self.use_late and 0 < (self._want_seq - seq) & 0xFFFF < 0x8000:
+                # the common case, as _take_reply takes it: the last tick's moments, read at the start
+                # of this one (a tick ends with its force), late and counted nowhere (only encoders are)
+                return False
             value = self.codec.decode_moment(fid, data)
         except CodecError as exc:
             return self._rejected(exc)
-        return self._take_reply(fid, Function.FT_TORQUE, value)
+        return self._take_reply(fid, _FT_TORQUE, value)
 
     def _force_frame(self, fid: int, data: bytes) -> bool:
         """The F/T sensor's FT_FORCE (straight from :meth:`take`)."""
@@ -204,7 +217,14 @@ class ReplyTracker:
             value = self.codec.decode_force(fid, data)
         except CodecError as exc:
             return self._rejected(exc)
-        return self._take_reply(fid, Function.FT_FORCE, value)
+        reply = self.reply
+        if value.seq == self._want_seq and self._force is None and reply.positions is not None:
+            # the common case, as _take_reply takes it: the awaited force after its encoders completes
+            # the reply
+            self._force = value
+            reply.force = (value.fx, value.fy, value.fz)
+            return True
+        return self._take_reply(fid, _FT_FORCE, value)
 
     def _take_reply(self, fid: int, function: Function, value: Encoder | FtForce | FtTorque) -> bool:
         """A reply frame: the one awaited, or late, duplicated, early or from the future."""
@@ -236,7 +256,7 @@ class ReplyTracker:
             return self.complete
         delta = (self._want_seq - seq) & 0xFFFF
         if 0 < delta < 0x8000:
-            if function is Function.ENCODER:
+            if function is _ENCODER:
                 self.counters["late_replies" if seq not in self._replied_seqs else "duplicate_replies"] += 1
                 self._replied_seqs.add(seq)
             if self.use_late:
@@ -284,8 +304,11 @@ class ReplyTracker:
         self._missing -= 1
         if self._missing == 0:
             self.encoder = value
-            position = self.codec.position
-            self.reply.positions = [position(e.counts) for e in self._encoders]  # type: ignore[union-attr]
+            position = self._position
+            encoders = self._encoders
+            # (one axis: its one position without a comprehension, a function call of its own)
+            self.reply.positions = ([position(value.counts)] if len(encoders) == 1 else
+                                    [position(e.counts) for e in encoders])  # type: ignore[union-attr]
             self._replied_seqs.add(value.seq)
             self.counters["replies"] += 1
 
