@@ -149,6 +149,7 @@ class Log:
 
     @property
     def path(self) -> str:
+        """The MCAP file this log was read from."""
         return self._log.path
 
     @property
@@ -213,6 +214,7 @@ class Log:
 
     @property
     def controller(self) -> str:
+        """The name of the law that ran (one of ``tdc_hil.config.experiment.CONTROLLER_NAMES``)."""
         return self._log.controller
 
     @property

@@ -184,7 +184,7 @@ def test_every_public_name_is_documented_and_typed() -> None:
                 if attr.startswith("_"):
                     continue
                 if isinstance(member, property):
-                    if not (member.__doc__ or "").strip() and attr not in {"path", "fields", "controller", "period"}:
+                    if not (member.__doc__ or "").strip():
                         undocumented.append(f"{name}.{attr}")
                 elif inspect.isfunction(member):
                     check_callable(f"{name}.{attr}", member)
@@ -216,7 +216,7 @@ def test_unknown_attribute() -> None:
 
 
 def test_the_cli_commands_call_the_api(monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str],
-                                       tdcivf_log: str) -> None:
+                                       tdcivf_log: str, tmp_path: Path) -> None:
     """Not two code paths: run, info, compare and sweep of the command line go through tdc_hil.api."""
     from tdc_hil import api
     from tdc_hil.cli import main
@@ -228,4 +228,9 @@ def test_the_cli_commands_call_the_api(monkeypatch: pytest.MonkeyPatch, capsys: 
     assert main(["run", "-c", "pid", "--no-log", "--json", "--set", SHORT[0]]) == 0
     assert json.loads(capsys.readouterr().out)["runs"][0]["controller"] == "pid"
     assert main(["info", tdcivf_log, "--json"]) == 0 and main(["compare", tdcivf_log, "--json"]) == 0
-    assert called == ["run", "info", "compare"]
+    exp = tmp_path / "one_case.yaml"
+    exp.write_text(S4.read_text() + "\nsweep:\n  controllers: [tdcivf]\n  parameter: controller.gamma\n  values: [0]\n")
+    capsys.readouterr()
+    assert main(["sweep", str(exp), "--set", SHORT[0], "--out", str(tmp_path / "sweep"), "--json"]) == 0
+    assert [c["controller"] for c in json.loads(capsys.readouterr().out)["cases"]] == ["tdcivf"]
+    assert called == ["run", "info", "compare", "sweep"]

@@ -622,6 +622,7 @@ class Experiment:
 
     @property
     def period(self) -> float:
+        """The control period L (s): one over the experiment's rate."""
         return 1.0 / self.experiment.rate_hz
 
     @property
