@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from pathlib import Path
 
 import canopen
@@ -111,9 +111,13 @@ class LockstepSync:
 
     AHEAD = 8
 
-    def __init__(self, network: canopen.Network, node: BaseNode402, period: float, stall: float) -> None:
+    def __init__(self, network: canopen.Network, node: BaseNode402, period: float, stall: float,
+                 others: Sequence[BaseNode402] = ()) -> None:
+        """``node``'s TPDO1 answers pace the SYNC; the RPDO1 of ``node`` and of ``others`` (more axes on
+        the same SYNC) go out before each SYNC."""
         self.network = network
         self.node = node
+        self.nodes = [node, *others]
         self.period = period
         self.stall = stall
         self.sent = 0
@@ -126,7 +130,8 @@ class LockstepSync:
         # python canopen (PdoMap.is_periodic): "if some external mechanism is used to transmit the PDO
         # regularly, its cycle time should be written to the period member"; BaseNode402 then updates
         # the controlword in RPDO1 and leaves sending it to us
-        node.rpdo[1].period = period
+        for each in self.nodes:
+            each.rpdo[1].period = period
 
     def _answer(self, _: object) -> None:
         with self.cond:
@@ -146,7 +151,8 @@ class LockstepSync:
                 if self.stopping:
                     return
                 self.sent += 1
-            self.node.rpdo[1].transmit()         # the RPDO first: the drive applies it at this SYNC
+            for each in self.nodes:              # the RPDOs first: the drive applies them at this SYNC
+                each.rpdo[1].transmit()
             self.network.sync.transmit()
             due += self.period
             now = time.monotonic()
