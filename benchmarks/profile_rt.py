@@ -10,15 +10,10 @@ wakes it late, not because of its work; the C floor in ``python -m benchmarks`` 
 from __future__ import annotations
 
 import argparse
-import os
-import shutil
-import subprocess
 import sys
-import tempfile
 from collections import Counter
-from pathlib import Path
 
-ROOT = Path(__file__).resolve().parent.parent
+from benchmarks.spy import SpyError, record
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -26,30 +21,20 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--seconds", type=float, default=8.0)
     ap.add_argument("--controller", default="tdcivf")
     args = ap.parse_args(argv)
-    spy = shutil.which("py-spy", path=os.path.dirname(sys.executable) + os.pathsep + os.environ.get("PATH", ""))
-    if spy is None:
-        print("py-spy is not installed: pip install -e '.[profile]'", file=sys.stderr)
-        return 2
     from tdc_hil.host.netns import isolated_command
 
-    with tempfile.TemporaryDirectory() as tmp:
-        raw = os.path.join(tmp, "profile.txt")
-        cmd = [spy, "record", "--idle", "-r", "500", "-f", "raw", "-o", raw, "--", sys.executable, "-m", "tdc_hil",
-               "run", "-c", args.controller, "--bus", "udp_multicast:239.74.163.2", "--mode", "realtime", "--no-log",
+    command = ["run", "-c", args.controller, "--bus", "udp_multicast:239.74.163.2", "--mode", "realtime", "--no-log",
                "--set", f"experiment.duration={args.seconds}", "--set", "drive.watchdog_periods=1000",
                "--set", "runtime.max_missed_replies=100000"]
-        proc = subprocess.run(isolated_command(cmd), cwd=ROOT, capture_output=True, text=True)
-        if proc.returncode != 0 or not os.path.exists(raw):
-            print(proc.stderr[-2000:], file=sys.stderr)
-            return 1
-        leaf: Counter[str] = Counter()
-        total = 0
-        for line in Path(raw).read_text().splitlines():
-            stack, _, samples = line.rpartition(" ")
-            if not samples.isdigit():
-                continue
-            leaf[stack.split(";")[-1]] += int(samples)
-            total += int(samples)
+    leaf: Counter[str] = Counter()
+    total = 0
+    try:
+        for stack, samples in record(command, 500, idle=True, wrap=isolated_command):
+            leaf[stack.split(";")[-1]] += samples
+            total += samples
+    except SpyError as exc:
+        print(exc, file=sys.stderr)
+        return exc.status
     buckets: Counter[str] = Counter()
     for frame, count in leaf.items():
         if "sleep_until" in frame:

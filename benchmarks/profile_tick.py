@@ -12,17 +12,14 @@ from __future__ import annotations
 
 import argparse
 import cProfile
-import os
 import pstats
 import re
-import shutil
-import subprocess
 import sys
-import tempfile
 from collections import Counter
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parent.parent
+from benchmarks.spy import ROOT, SpyError, record
+
 LOOP = "run (tdc_hil/loop/controller.py"
 PARTS = (  # (part, files whose functions it is); first match wins
     ("law", ("tdc_hil/laws/",)),
@@ -49,33 +46,24 @@ def short(frame: str) -> str:
 
 
 def sampled(seconds: float, controller: str) -> int:
-    spy = shutil.which("py-spy", path=os.path.dirname(sys.executable) + os.pathsep + os.environ.get("PATH", ""))
-    if spy is None:
-        print("py-spy is not installed: pip install -e '.[profile]'", file=sys.stderr)
-        return 2
-    with tempfile.TemporaryDirectory() as tmp:
-        raw = os.path.join(tmp, "profile.txt")
-        cmd = [spy, "record", "-r", "2000", "-f", "raw", "-o", raw, "--", sys.executable, "-m", "tdc_hil", "run",
-               "-e", "configs/experiments/paper_s4.yaml", "-c", controller, "--mode", "lockstep", "--no-log",
+    command = ["run", "-e", "configs/experiments/paper_s4.yaml", "-c", controller, "--mode", "lockstep", "--no-log",
                "--set", f"experiment.duration={seconds}"]
-        proc = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True)
-        if proc.returncode != 0 or not os.path.exists(raw):
-            print(proc.stderr[-2000:], file=sys.stderr)
-            return 1
-        leaf: Counter[str] = Counter()
-        inclusive: Counter[str] = Counter()
-        total = 0
-        for line in Path(raw).read_text().splitlines():
-            stack, _, samples = line.rpartition(" ")
-            if not samples.isdigit() or LOOP not in stack:
+    leaf: Counter[str] = Counter()
+    inclusive: Counter[str] = Counter()
+    total = 0
+    try:
+        for stack, n in record(command, 2000):
+            if LOOP not in stack:
                 continue   # the loop's samples only (not start-up, bring-up or the summary)
             frames = stack.split(";")
             below = next(i for i, frame in enumerate(frames) if LOOP in frame)   # the loop and what it calls
-            n = int(samples)
             total += n
             leaf[frames[-1]] += n
             for name in {short(frame) for frame in frames[below + 1:]}:
                 inclusive[name] += n
+    except SpyError as exc:
+        print(exc, file=sys.stderr)
+        return exc.status
     if not total:
         print("no samples in the loop", file=sys.stderr)
         return 1
