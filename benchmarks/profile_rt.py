@@ -13,7 +13,7 @@ import argparse
 import sys
 from collections import Counter
 
-from benchmarks.spy import SpyError, record
+from benchmarks.spy import SpyError, print_shares, record
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -45,12 +45,9 @@ def main(argv: list[str] | None = None) -> int:
             buckets["start-up and shut-down (imports, the drive process)"] += count
         else:
             buckets["the loop's own work (law, codec, python-can, bookkeeping)"] += count
-    print(f"{total} samples at 500 Hz of the controller process over a {args.seconds:g} s realtime run:")
-    for name, count in buckets.most_common():
-        print(f"  {100 * count / total:5.1f} %  {name}")
-    print("innermost frames:")
-    for frame, count in leaf.most_common(8):
-        print(f"  {100 * count / total:5.1f} %  {frame}")
+    print_shares(f"{total} samples at 500 Hz of the controller process over a {args.seconds:g} s realtime run:",
+                 buckets, total)
+    print_shares("innermost frames:", leaf, total, 8)
     return 0
 
 

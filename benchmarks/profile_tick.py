@@ -18,7 +18,7 @@ import sys
 from collections import Counter
 from pathlib import Path
 
-from benchmarks.spy import ROOT, SpyError, record
+from benchmarks.spy import ROOT, SpyError, print_shares, record
 
 LOOP = "run (tdc_hil/loop/controller.py"
 PARTS = (  # (part, files whose functions it is); first match wins
@@ -72,15 +72,10 @@ def sampled(seconds: float, controller: str) -> int:
     for frame, count in leaf.items():   # (py-spy names a frame by its line: summed by function here)
         parts[part_of(frame)] += count
         functions[short(frame)] += count
-    print(f"{total} samples of the loop at 2 kHz over a {seconds:g} s embedded lockstep {controller} run:")
-    for part, count in parts.most_common():
-        print(f"  {100 * count / total:5.1f} %  {part}")
-    print("self time:")
-    for name, count in functions.most_common(25):
-        print(f"  {100 * count / total:5.1f} %  {name}")
-    print("inclusive (below the loop's own frame):")
-    for name, count in inclusive.most_common(20):
-        print(f"  {100 * count / total:5.1f} %  {name}")
+    print_shares(f"{total} samples of the loop at 2 kHz over a {seconds:g} s embedded lockstep {controller} run:",
+                 parts, total)
+    print_shares("self time:", functions, total, 25)
+    print_shares("inclusive (below the loop's own frame):", inclusive, total, 20)
     return 0
 
 

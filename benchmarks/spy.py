@@ -8,6 +8,7 @@ import shutil
 import subprocess
 import sys
 import tempfile
+from collections import Counter
 from collections.abc import Callable, Iterator
 from pathlib import Path
 
@@ -41,3 +42,10 @@ def record(command: list[str], rate: int, idle: bool = False,
         stack, _, samples = line.rpartition(" ")
         if samples.isdigit():
             yield stack, int(samples)
+
+
+def print_shares(title: str, counts: Counter[str], total: int, most: int | None = None) -> None:
+    """``title``, then each entry's share of ``total`` samples, the largest first (``most`` of them)."""
+    print(title)
+    for name, count in counts.most_common(most):
+        print(f"  {100 * count / total:5.1f} %  {name}")
