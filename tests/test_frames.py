@@ -170,3 +170,51 @@ def test_only_frames_packs_bytes() -> None:
                         and not rel.startswith("tdc_hil/wire/canopen/"):  # the one place for CANopen bytes
                     offenders.append(f"{rel} packs bytes")
     assert not offenders, offenders
+
+
+# ------------------------------------------------------------- the hot paths against the plain ones
+from hypothesis import given, settings  # noqa: E402
+from hypothesis import strategies as st  # noqa: E402
+
+_FIELD = st.one_of(st.floats(-2000.0, 2000.0), st.sampled_from([math.nan, math.inf, -math.inf, 1e9, -1e9]))
+
+
+@settings(max_examples=400, deadline=None)
+@given(node=st.integers(1, 15), seq=st.integers(0, 0xFFFF), torque=st.floats(-21000.0, 21000.0),
+       counts=st.integers(-(1 << 31), (1 << 31) - 1), control=st.sampled_from([0, 1, 3]),
+       status=st.builds(lambda state, flags: state | flags, st.integers(0, 2), st.sampled_from([0, 0x04, 0x08, 0x1C])))
+def test_the_hot_encoders_crc_is_the_bitwise_crc(node: int, seq: int, torque: float, counts: int, control: int,
+                                                  status: int) -> None:
+    """TORQUE_CMD and ENCODER compute their CRC from the fields they pack (16-bit table lookups): the
+    same byte as a bit-at-a-time CRC over the id and the payload, and each decodes back."""
+    for fid, data in (codec.torque_command(node, seq, torque, control), codec.encoder(node, seq, counts, status)):
+        assert data[7] == crc8_bitwise(fid.to_bytes(2, "little") + data[:7]), (hex(fid), data.hex())
+        assert codec.decode(fid, data) is not None
+
+
+@settings(max_examples=400, deadline=None)
+@given(node=st.integers(1, 15), seq=st.integers(0, 0x1FFFF), force=st.tuples(_FIELD, _FIELD, _FIELD),
+       moment=st.tuples(_FIELD, _FIELD, _FIELD))
+def test_both_ft_frames_in_one_call_are_the_two_encoders(node: int, seq: int, force: tuple[float, float, float],
+                                                         moment: tuple[float, float, float]) -> None:
+    """``ft_frames`` (the drive's reply, every tick) gives what ``ft_force`` and ``ft_torque`` give,
+    saturation included, or the same error for a field that cannot be encoded; ``ft_seq`` reads the
+    seq both echo."""
+    try:
+        expected = (codec.ft_force(node, seq, *force), codec.ft_torque(node, seq, *moment))
+    except CodecError as exc:
+        with pytest.raises(CodecError) as info:
+            codec.ft_frames(node, seq, force, moment)
+        assert str(info.value) == str(exc)
+        return
+    assert codec.ft_frames(node, seq, force, moment) == expected
+    assert {codec.ft_seq(fid, data) for fid, data in expected} == {seq & 0xFFFF}
+
+
+def test_ft_seq_checks_the_length_as_the_decoders_do() -> None:
+    fid, data = codec.ft_force(16, 7, 1.0, 2.0, 3.0)
+    with pytest.raises(CodecError) as ours:
+        codec.ft_seq(fid, data[:7])
+    with pytest.raises(CodecError) as decoders:
+        codec.decode(fid, data[:7])
+    assert str(ours.value) == str(decoders.value)

@@ -52,9 +52,9 @@ from tdc_hil.logs.reader import read_log
 from tdc_hil.study.measures import NOISE_CUTOFF_HZ, joint_figures
 from tdc_hil.study.naming import format_value, safe
 from tdc_hil.study.sweep import MODES, Case, make_case, plan_cases, run_sweep
+from tdc_hil.study.tables import ERROR_KEYS
 from tdc_hil.wire.ports import parse_bus_spec
 
-ERROR_KEYS = {"max": "max_abs_error_rad", "mean": "mean_abs_error_rad", "rms": "rms_error_rad"}
 TUNED_FILE = "tuned.yaml"
 
 
