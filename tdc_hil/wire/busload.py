@@ -149,7 +149,6 @@ def frame_bits_many(ids: np.ndarray, data: np.ndarray, dlc: np.ndarray) -> np.nd
     ``data`` (n, 8) bytes (beyond ``dlc`` ignored), ``dlc`` (n,)."""
     if ids.size == 0:
         return np.zeros(0, dtype=np.int64)
-    keys = ids.astype(np.int64) | (dlc.astype(np.int64) << 32)
     if int(ids.max()) < 0x800 and int(ids.min()) >= 0:
         # standard ids without flags (every frame of the map): the distinct heads by a table of the
         # 2^15 (id, dlc) pairs, not by sorting the batch
@@ -160,13 +159,14 @@ def frame_bits_many(ids: np.ndarray, data: np.ndarray, dlc: np.ndarray) -> np.nd
         inverse = index[small]
         unique = (unique & 0x7FF) | ((unique >> 11) << 32)
     else:
+        keys = ids.astype(np.int64) | (dlc.astype(np.int64) << 32)
         unique, inverse = np.unique(keys, return_inverse=True)
     # (bits, stuff bits, run state, CRC) after the head, one contiguous column each
     head_bits, stuffed, state, crc = (column[inverse] for column in
                                       np.array([_head_state(int(k)) for k in unique], dtype=np.intp).T)
     bits = head_bits + 8 * dlc.astype(np.intp) + 15 + TRAILER_BITS
     row = state << 8                          # the run state's row of the stuffing table
-    words = np.ascontiguousarray(data).view(np.int64).ravel()   # each frame's 8 bytes, little-endian
+    words = np.ascontiguousarray(data).view("<i8").ravel()   # each frame's 8 bytes, little-endian on any host
     stuff8, crc8 = _STUFF8_INDEX, _CRC8_INDEX
     full = bool(dlc.min() == 8)               # every frame 8 bytes (the cyclic ones): no byte to skip
     for k in range(8):
