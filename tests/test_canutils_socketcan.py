@@ -144,8 +144,14 @@ def test_canbusload_counts_the_bits_we_count_and_bus_load_pct_is_them_over_the_r
     # the last reply is counted too (the slower the host, the likelier; two in the VM of stop 20)
     edge = sum(frame_bits(fid, data, mode="exact") for fid, data, _ in
                edge_heartbeats(dumped[:start][::-1]) + edge_heartbeats(dumped[end + 1:]))
+    # and at the other end, the loop ends once its last tick is complete (the encoder and the F/T frame
+    # it awaits): a frame of that tick that comes after, the moment frame, is on the wire in the window
+    # but after the loop's time (once 122 bits short in the VM)
+    last_encoder = max(i for i, (fid, data, _) in enumerate(dumped[:end + 1])
+                       if classify(fid) == (Function.ENCODER, 1) and seq_of(fid, data) == last)
+    tail = sum(frame_bits(fid, data, mode="exact") for fid, data, _ in dumped[last_encoder + 1:end + 1])
     counted = run["bus_load_pct"] / 100 * BITRATE * run["ticks"] / 1000.0
-    assert bits - 120 <= counted <= bits + edge + 120, (run["bus_load_pct"], bits, edge)
+    assert bits - tail - 120 <= counted <= bits + edge + 120, (run["bus_load_pct"], bits, edge, tail)
 
 
 def test_canplayer_plays_our_export_without_a_mapping(tmp_path: Path) -> None:
