@@ -104,6 +104,37 @@ def test_a_controller_stall_under_the_watchdog_trips_on_speed() -> None:
     assert node.applied_torque == 0.0
 
 
+@pytest.mark.parametrize("stopped_mid_command", [False, True])
+def test_a_drive_stopped_itself_faults_on_its_queued_commands_and_applies_none(stopped_mid_command: bool) -> None:
+    """Realtime, the drive's own process stopped (SIGSTOP) for 2 s while its master went on commanding:
+    when it runs again the first queued command finds the watchdog expired; it and every command after
+    it leave the torque off and are answered by no ENABLED encoder. Stopped in the middle of a command
+    (its clock read, its reply not yet sent), that one reply goes out late, as computed before the stop,
+    and is the only ENABLED one: the queued commands after it fault the drive as before."""
+    node, sent, clock = make("realtime", watchdog_periods=250)
+    for seq in range(1, 11):
+        command(node, seq, 5.0)
+        clock.t += 0.001
+    if stopped_mid_command:        # the clock is read at the command's start, the stop comes after it
+        real = clock.t
+        reads = iter([real])
+        node.clock = lambda: next(reads, real + 2.0)  # type: ignore[method-assign]
+        command(node, 11, 5.0)
+        first = 12
+    else:
+        clock.t += 2.0
+        first = 11
+    n = len(sent)
+    for seq in range(first, first + 250):             # what waited in the drive's socket
+        command(node, seq, 5.0)
+    later = replies(sent[n:])
+    assert isinstance(later[0], DriveFault) and later[0].code == FaultCode.WATCHDOG
+    assert not any(isinstance(v, Encoder) and v.state is DriveState.ENABLED for v in later)
+    assert node.state is DriveState.FAULT and node.applied_torque == 0.0
+    enabled = [v for v in replies(sent) if isinstance(v, Encoder) and v.state is DriveState.ENABLED]
+    assert [e.seq for e in enabled] == list(range(1, 12 if stopped_mid_command else 11))  # type: ignore[attr-defined]
+
+
 def test_watchdog_realtime_takes_torque_off_and_accepts_a_reset() -> None:
     node, sent, clock = make("realtime", watchdog_periods=20)
     command(node, 1, 5.0)

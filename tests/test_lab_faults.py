@@ -87,6 +87,8 @@ def test_a_drive_that_hangs_for_good_is_declared_lost_and_the_bench_exits(tmp_pa
 def test_a_drive_stopped_then_continued_has_faulted_itself_and_applies_no_old_torque(tmp_path: Path) -> None:
     """An external drive (not ours to kill) stopped under a realtime run, 1 s after it first answered: the
     bench declares it lost and ends; continued, the drive finds its watchdog expired, faults, and the torque stays off.
+    (A stop that lands while the drive handles a command lets that one reply out late, ENABLED as it was
+    computed: seen once in a loaded ``make test``; no ENABLED encoder follows the fault.)
     Both ends tolerate 250 ms of silence (the drive's watchdog, the run's missed replies), not 100 and 10,
     so that a stall of this shared host before the stop does not end the run first."""
     listen = tmp_path / "heard.json"
@@ -117,8 +119,15 @@ def test_a_drive_stopped_then_continued_has_faulted_itself_and_applies_no_old_to
             values.append(codec.decode(fid, bytes.fromhex(data_hex)))
         except Exception:  # noqa: BLE001 - the listener hears everything
             pass
-    assert any(isinstance(v, DriveFault) and v.code == FaultCode.WATCHDOG for v in values), values[:10]
-    assert not any(isinstance(v, Encoder) and v.state.name == "ENABLED" for v in values)
+    in_order = [(type(v).__name__, getattr(v, "state", getattr(v, "code", None)), getattr(v, "seq", None))
+                for v in values]
+    tripped = next((i for i, v in enumerate(values) if isinstance(v, DriveFault) and v.code == FaultCode.WATCHDOG),
+                   None)
+    assert tripped is not None, in_order[:20]
+    enabled = [i for i, v in enumerate(values) if isinstance(v, Encoder) and v.state.name == "ENABLED"]
+    # none once it tripped; before, at most the one reply the stop caught the drive computing, sent
+    # late as it was computed (tests/test_drive.py pins this down with the drive's clock in hand)
+    assert all(i < tripped for i in enabled) and len(enabled) <= 1, in_order[:20]
     states = [v.state for v in values if isinstance(v, Heartbeat) and v.node == 1]
     assert states and all(s == 2 for s in states)          # FAULT, brake on: the old torque is not resumed
     assert "WATCHDOG" in (tmp_path / "drive.txt").read_text()
