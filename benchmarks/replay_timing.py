@@ -12,7 +12,10 @@ In one sitting, on udp_multicast inside a private network namespace:
 For each replayer: every captured frame is matched to its recorded frame (same id and payload, in
 order), and its offset from the first frame compared with the recorded one: ``|error|`` p50, p99 and
 max in µs, from the first frame (``from_first``) and about the median error (``about_median``: a
-constant delay taken out), and how many frames were sent and heard. The issue's target is every
+constant delay taken out), how much later the first frame left than the rest (``first_frame_late_us``:
+what ``from_first`` adds to every other frame), and how many frames were sent and heard.
+``--sittings N`` replays the one recording N times with each replayer, their order rotated, so one
+command shows how the host's moods move the figures. The issue's target is every
 frame within 100 µs (p99) of its recorded offset on a quiet machine; this machine is shared, so
 ``load_avg_at_start`` says how quiet it was.
 """
@@ -76,8 +79,14 @@ def errors(recorded: list[tuple[float, int, bytes]], captured: list[list[Any]]) 
         return {"p50": round(float(np.percentile(a, 50)), 1), "p99": round(float(np.percentile(a, 99)), 1),
                 "max": round(float(a.max()), 1)}
 
-    return {"matched": len(pairs), "unmatched": len(captured) - len(pairs), "from_first_us": pct(raw), "about_median_us": pct(raw - np.median(raw)),
-            "within_100us_pct": round(100.0 * float(np.mean(np.abs(raw - np.median(raw)) <= 100e-6)), 2)}
+    median = float(np.median(raw))
+    return {"matched": len(pairs), "unmatched": len(captured) - len(pairs), "from_first_us": pct(raw),
+            "about_median_us": pct(raw - median),
+            "within_100us_pct": round(100.0 * float(np.mean(np.abs(raw - median) <= 100e-6)), 2),
+            # how much later than the frames after it the first one left, relative to the schedule: what
+            # from_first_us adds to every frame (a first send is slow: python-can's first pack, the
+            # kernel's first datagram to the group)
+            "first_frame_late_us": round(-median * 1e6, 1)}
 
 
 def capture_while(sender: list[str], seconds: float, out: Path) -> dict[str, Any]:
@@ -97,8 +106,8 @@ def capture_while(sender: list[str], seconds: float, out: Path) -> dict[str, Any
     return result
 
 
-def measure(seconds: float, tmp: str) -> dict[str, Any]:
-    result: dict[str, Any] = {"machine": machine(), "seconds": seconds}
+def measure(seconds: float, tmp: str, sittings: int = 1) -> dict[str, Any]:
+    result: dict[str, Any] = {"machine": machine(), "seconds": seconds, "sittings": sittings}
     log(f"replay timing: a {seconds:g} s realtime run")
     run = subprocess.run([sys.executable, "-m", "tdc_hil", "run", "-e", str(S4), "-c", "tdcivf", "--bus", RUN_BUS,
                           "--mode", "realtime", "--set", f"experiment.duration={seconds}", *TIMING_RUN_LIMITS,
@@ -119,17 +128,25 @@ def measure(seconds: float, tmp: str) -> dict[str, Any]:
                                    "both", "--realtime-priority", "0", "--json"],
         "can_player": [sys.executable, "-m", "can.player", "-i", interface, "-c", channel, blf],
     }
-    for name, cmd in senders.items():
-        log(f"replay timing: {name}")
-        got = capture_while(cmd, seconds, Path(tmp) / f"{name}.json")
-        entry: dict[str, Any] = {"captured": len(got["captured"]), "wall_s": got["wall_s"]}
-        if "error" in got:
-            entry["error"] = got["error"]
-        else:
-            entry.update(errors(recorded, got["captured"]))
-            if name.startswith("tdc_hil_replay"):
-                entry["own_lateness_us"] = json.loads(got["stdout"])["lateness_us"]
-        result[name] = entry
+    names = list(senders)
+    result["by_sitting"] = []
+    for sitting in range(sittings):
+        # the same recording each sitting, the replayers' order rotated (each meets the host's moods alike)
+        order = names[sitting % len(names):] + names[:sitting % len(names)]
+        entries: dict[str, Any] = {}
+        for name in order:
+            log(f"replay timing: {name}" + (f" (sitting {sitting + 1} of {sittings})" if sittings > 1 else ""))
+            got = capture_while(senders[name], seconds, Path(tmp) / f"{name}.json")
+            entry: dict[str, Any] = {"captured": len(got["captured"]), "wall_s": got["wall_s"]}
+            if "error" in got:
+                entry["error"] = got["error"]
+            else:
+                entry.update(errors(recorded, got["captured"]))
+                if name.startswith("tdc_hil_replay"):
+                    entry["own_lateness_us"] = json.loads(got["stdout"])["lateness_us"]
+            entries[name] = entry
+        result["by_sitting"].append({name: entries[name] for name in names})
+    result.update(result["by_sitting"][0])   # the first sitting's figures at the top, as before
     return result
 
 
@@ -137,30 +154,39 @@ def render(r: dict[str, Any]) -> str:
     if "error" in r:
         return f"replay timing: {r['error']}"
     rows = [f"{r['recorded_frames']} recorded frames of a {r['seconds']:g} s realtime run; |offset error| in us",
-            "replayer                heard  from first p50/p99/max    about median p50/p99/max  within 100 us"]
-    for name in ("tdc_hil_replay", "tdc_hil_replay_no_fifo", "can_player"):
-        e = r[name]
-        if "error" in e or "from_first_us" not in e:
-            rows.append(f"{name:<22}  {e.get('error', 'nothing matched')}")
-            continue
-        a, b = e["from_first_us"], e["about_median_us"]
-        rows.append(f"{name:<22}  {e['matched']:>5}  {a['p50']:>8}/{a['p99']:>8}/{a['max']:<8}  "
-                    f"{b['p50']:>8}/{b['p99']:>8}/{b['max']:<8}  {e['within_100us_pct']:>6} %")
+            "replayer                heard  from first p50/p99/max    about median p50/p99/max  within 100 us  "
+            "first frame late"]
+    for k, sitting in enumerate(r.get("by_sitting") or [r]):
+        if len(r.get("by_sitting") or ()) > 1:
+            rows.append(f"sitting {k + 1}:")
+        for name in ("tdc_hil_replay", "tdc_hil_replay_no_fifo", "can_player"):
+            e = sitting[name]
+            if "error" in e or "from_first_us" not in e:
+                rows.append(f"{name:<22}  {e.get('error', 'nothing matched')}")
+                continue
+            a, b = e["from_first_us"], e["about_median_us"]
+            rows.append(f"{name:<22}  {e['matched']:>5}  {a['p50']:>8}/{a['p99']:>8}/{a['max']:<8}  "
+                        f"{b['p50']:>8}/{b['p99']:>8}/{b['max']:<8}  {e['within_100us_pct']:>6} %  "
+                        f"{e['first_frame_late_us']:>9}")
     return "\n".join(rows)
 
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m benchmarks.replay_timing", description=__doc__.splitlines()[0])
     ap.add_argument("--seconds", type=float, default=10.0, help="length of the recorded run")
+    ap.add_argument("--sittings", type=int, default=1,
+                    help="replay the recording this many times with each replayer (their order rotated)")
     ap.add_argument("--json", help="write the full result here")
     args = ap.parse_args(argv)
+    if args.sittings < 1:
+        ap.error("--sittings must be at least 1")
     from tdc_hil.host.netns import isolated_command, namespace_is_isolated
 
     if not namespace_is_isolated():   # multicast never leaves a private namespace
         return subprocess.call(isolated_command([sys.executable, "-m", "benchmarks.replay_timing",
                                                  *(argv if argv is not None else sys.argv[1:])]), cwd=ROOT)
     with tempfile.TemporaryDirectory(prefix="tdc-hil-replay-") as tmp:
-        result = measure(args.seconds, tmp)
+        result = measure(args.seconds, tmp, args.sittings)
     if args.json:
         Path(args.json).write_text(json.dumps(result, indent=2) + "\n")
         log(f"wrote {args.json}")

@@ -128,7 +128,8 @@ def test_replay_timing_measures_both_replayers(tmp_path: Path) -> None:
     the same frames (exported as BLF) captured by a third process; each captured frame matched to its
     recorded one, the offset errors measured (figures sane, not a target: the machine is shared)."""
     out = tmp_path / "replay.json"
-    proc = subprocess.run([sys.executable, "-m", "benchmarks.replay_timing", "--seconds", "1", "--json", str(out)],
+    proc = subprocess.run([sys.executable, "-m", "benchmarks.replay_timing", "--seconds", "1", "--sittings", "2",
+                           "--json", str(out)],
                           cwd=ROOT, capture_output=True, text=True, timeout=600)
     assert proc.returncode == 0, proc.stderr
     r = json.loads(out.read_text())
@@ -139,5 +140,9 @@ def test_replay_timing_measures_both_replayers(tmp_path: Path) -> None:
         assert e["matched"] >= 0.5 * r["recorded_frames"] and e["matched"] + e["unmatched"] == e["captured"], (name, e)
         a = e["about_median_us"]
         assert 0 <= a["p50"] <= a["p99"] <= a["max"] and 0 <= e["within_100us_pct"] <= 100, (name, e)
+        assert isinstance(e["first_frame_late_us"], float), (name, e)
+    assert len(r["by_sitting"]) == 2 and r["by_sitting"][0] == {n: r[n] for n in r["by_sitting"][0]}
+    assert r["by_sitting"][1]["can_player"]["matched"] >= 0.5 * r["recorded_frames"]
     assert r["tdc_hil_replay"]["own_lateness_us"]["p50"] is not None
+    assert "sitting 2:" in proc.stdout
     assert "tdc_hil_replay" in proc.stdout and "can_player" in proc.stdout
