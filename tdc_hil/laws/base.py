@@ -88,13 +88,17 @@ def clip(value: Any, limit: Any) -> Any:
 def all_finite(value: Any) -> bool:
     if isinstance(value, float):
         return math.isfinite(value)
-    return bool(np.all(np.isfinite(value)))
+    # the array's own all(), not np.all() and its Python-level dispatch: 1.8 against 2.8 µs for six
+    # joints (python -m timeit), every tick of an n-joint run; the same answer
+    return bool(np.isfinite(value).all())
 
 
 def as_list(value: Any) -> list[float]:
     """A law's per-joint value as a list of floats: ``[value]`` for one joint, the array's items for n."""
     if isinstance(value, float):
         return [value]
+    if isinstance(value, np.ndarray) and value.ndim == 1 and value.dtype == np.float64:
+        return value.tolist()   # the same floats as float() of each item: 0.11 against 1.2 µs for six
     return [float(v) for v in value]
 
 
