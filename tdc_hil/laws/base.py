@@ -98,7 +98,8 @@ def as_list(value: Any) -> list[float]:
     if isinstance(value, float):
         return [value]
     if isinstance(value, np.ndarray) and value.ndim == 1 and value.dtype == np.float64:
-        return value.tolist()   # the same floats as float() of each item: 0.11 against 1.2 µs for six
+        items: list[float] = value.tolist()   # the same floats as float() of each item: 0.11 against 1.2 µs for six
+        return items
     return [float(v) for v in value]
 
 
