@@ -321,7 +321,7 @@ def targets(result: dict[str, Any]) -> list[dict[str, Any]]:
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m benchmarks", description=__doc__.splitlines()[0])
-    ap.add_argument("--quick", action="store_true", help="short runs (under a minute)")
+    ap.add_argument("--quick", action="store_true", help="short runs (1.5-2 minutes on a 2-core host: most of it start-up)")
     ap.add_argument("--json", help="write the full result here")
     ap.add_argument("--skip", action="append", default=[], choices=("embedded", "udp_multicast", "socketcan"))
     ap.add_argument("--only", choices=("profiles",),
