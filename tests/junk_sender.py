@@ -1,6 +1,10 @@
 """A third node that misbehaves: floods the bus with junk and re-sends copies of what it hears.
 
-    python tests/junk_sender.py BUS SECONDS [RATE_PER_S] [SEED]
+    python tests/junk_sender.py BUS SECONDS [RATE_PER_S] [SEED] [--ready FILE]
+
+``--ready FILE``: FILE is created once the bus is open (and the sender listening), so that a run
+started after it appears is heard from its first frame (a fixed sleep is outlasted by a loaded
+host's start-up of this process).
 
 Everything it sends is invalid or stale for the bench (bad dlc, unknown ids, other nodes, bad crc,
 extended and remote frames, duplicates of frames already delivered), so a run with it must give
@@ -22,14 +26,22 @@ from tdc_hil.wire.ports import parse_bus_spec
 
 
 def main() -> int:
-    spec = parse_bus_spec(sys.argv[1])
-    seconds = float(sys.argv[2])
-    rate = float(sys.argv[3]) if len(sys.argv) > 3 else 8000.0
-    rng = random.Random(int(sys.argv[4]) if len(sys.argv) > 4 else 7)
+    args = sys.argv[1:]
+    ready = None
+    if "--ready" in args:
+        at = args.index("--ready")
+        ready = args[at + 1]
+        del args[at:at + 2]
+    spec = parse_bus_spec(args[0])
+    seconds = float(args[1])
+    rate = float(args[2]) if len(args) > 2 else 8000.0
+    rng = random.Random(int(args[3]) if len(args) > 3 else 7)
     if spec.interface == "udp_multicast" and not namespace_is_isolated():
         print("junk_sender: refusing multicast outside a private namespace", file=sys.stderr)
         return 2
     bus = can.Bus(interface=spec.interface, channel=spec.channel)
+    if ready is not None:
+        open(ready, "w").close()
     codec = Codec()
     heard: list[can.Message] = []
     sent = 0
@@ -82,7 +94,9 @@ def main() -> int:
                 time.sleep(delay)
     finally:
         bus.shutdown()
-    print(f"junk_sender: sent {sent} frames", file=sys.stderr)
+    encoders = sum(1 for m in heard if m.arbitration_id == 0x181)
+    print(f"junk_sender: sent {sent} frames; kept {len(heard)} of the bench's to resend ({encoders} encoders)",
+          file=sys.stderr)
     return 0
 
 

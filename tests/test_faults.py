@@ -143,7 +143,10 @@ def test_late_replies_are_counted_over_a_real_bus() -> None:
 def test_junk_on_the_bus_changes_nothing(tmp_path: Path) -> None:
     clean = cli_json("run", "-e", str(S4), "-c", "tdcivf", "--bus", UDP, "--mode", "lockstep", "--no-log",
                      "--set", "experiment.duration=3", isolated=True)["runs"][0]
-    script = (f"{sys.executable} {ROOT}/tests/junk_sender.py {UDP} 30 8000 & J=$!; sleep 0.5; "
+    ready = tmp_path / "junk.ready"
+    # the run starts once the junk sender listens (it keeps copies of the run's first frames to resend)
+    script = (f"{sys.executable} {ROOT}/tests/junk_sender.py {UDP} 30 8000 --ready {ready} & J=$!; "
+              f"for i in $(seq 300); do [ -e {ready} ] && break; sleep 0.1; done; "
               f"{sys.executable} -m tdc_hil run -e {S4} -c tdcivf --bus {UDP} --mode lockstep --no-log --json "
               f"--set experiment.duration=3 --set runtime.lockstep_timeout=0.4; S=$?; kill $J; wait $J; exit $S")
     proc = subprocess.run(isolated_command(["sh", "-c", script]), cwd=ROOT, capture_output=True, text=True, timeout=120)
@@ -153,7 +156,7 @@ def test_junk_on_the_bus_changes_nothing(tmp_path: Path) -> None:
         assert dirty[key] == clean[key], key
     f = dirty["frames"]
     assert f["unknown_frames"] > 100 and f["bad_frames"] > 100 and f["foreign_frames"] > 100
-    assert f["duplicate_replies"] + f["late_replies"] > 10
+    assert f["duplicate_replies"] + f["late_replies"] > 10, (f, proc.stderr[-1000:])
     assert dirty["timing"]["lost_replies"] == 0
 
 

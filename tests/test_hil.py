@@ -50,7 +50,12 @@ def test_realtime_over_udp_multicast_is_a_separate_process_at_1khz(tmp_path) -> 
     for key in ("lateness_us", "rtt_us"):
         assert t[key]["p50"] is not None and 0 < t[key]["p99"] < 1e7   # under 10 s: sane, not a target
     assert t["rtt_us"]["p50"] > 0
-    assert 30.0 < out["bus_load_pct"] < 70.0  # ~4 frames of ~121 bits per ms on 1 Mbit/s
+    # ~4 frames of ~121 bits a tick on 1 Mbit/s: the frame set's load at 1 kHz, and what was measured on
+    # the wire at the rate the loop kept (a host at half speed that evening: 19.6 % at a lower rate)
+    nominal = out["bus_load_nominal_pct"]
+    assert 30.0 < nominal < 70.0, out
+    at_rate = nominal * t["rate_hz"] / 1000.0
+    assert 0.5 * at_rate < out["bus_load_pct"] < 1.5 * at_rate, (out["bus_load_pct"], nominal, t["rate_hz"])
     # the drive was its own process, and its pid is in the run's metadata
     from mcap.reader import make_reader
 
