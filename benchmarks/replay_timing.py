@@ -143,7 +143,9 @@ def measure(seconds: float, tmp: str, sittings: int = 1) -> dict[str, Any]:
             else:
                 entry.update(errors(recorded, got["captured"]))
                 if name.startswith("tdc_hil_replay"):
-                    entry["own_lateness_us"] = json.loads(got["stdout"])["lateness_us"]
+                    report = json.loads(got["stdout"])
+                    entry["own_lateness_us"] = report["lateness_us"]
+                    entry["rests"] = report["rests"]     # the CPU rests it took (SCHED_FIFO, 2 ms awake)
             entries[name] = entry
         result["by_sitting"].append({name: entries[name] for name in names})
     result.update(result["by_sitting"][0])   # the first sitting's figures at the top, as before
@@ -155,7 +157,7 @@ def render(r: dict[str, Any]) -> str:
         return f"replay timing: {r['error']}"
     rows = [f"{r['recorded_frames']} recorded frames of a {r['seconds']:g} s realtime run; |offset error| in us",
             "replayer                heard  from first p50/p99/max    about median p50/p99/max  within 100 us  "
-            "first frame late"]
+            "first frame late  rests"]
     for k, sitting in enumerate(r.get("by_sitting") or [r]):
         if len(r.get("by_sitting") or ()) > 1:
             rows.append(f"sitting {k + 1}:")
@@ -167,7 +169,7 @@ def render(r: dict[str, Any]) -> str:
             a, b = e["from_first_us"], e["about_median_us"]
             rows.append(f"{name:<22}  {e['matched']:>5}  {a['p50']:>8}/{a['p99']:>8}/{a['max']:<8}  "
                         f"{b['p50']:>8}/{b['p99']:>8}/{b['max']:<8}  {e['within_100us_pct']:>6} %  "
-                        f"{e['first_frame_late_us']:>9}")
+                        f"{e['first_frame_late_us']:>9}  {e.get('rests', '-'):>5}")
     return "\n".join(rows)
 
 

@@ -151,7 +151,8 @@ def cmd_replay(args: argparse.Namespace) -> int:
         late = result["lateness_us"]
         print(f"replayed {result['frames_sent']} frames ({result['direction']}) in {result['loops']} pass(es) onto "
               f"{result['bus']} at {result['speed']}x: lateness p50 {late['p50']} us, p99 {late['p99']} us, "
-              f"max {late['max']} us")
+              f"max {late['max']} us" + (f"; {result['rests']} rest(s) of the CPU (a real-time replayer that had not "
+                                         "slept for 2 ms)" if result["rests"] else ""))
     return 0
 
 

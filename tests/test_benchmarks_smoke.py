@@ -144,5 +144,7 @@ def test_replay_timing_measures_both_replayers(tmp_path: Path) -> None:
     assert len(r["by_sitting"]) == 2 and r["by_sitting"][0] == {n: r[n] for n in r["by_sitting"][0]}
     assert r["by_sitting"][1]["can_player"]["matched"] >= 0.5 * r["recorded_frames"]
     assert r["tdc_hil_replay"]["own_lateness_us"]["p50"] is not None
+    # the CPU rests a SCHED_FIFO replayer took (none when it keeps a 1 kHz log's pace; some on a slow host)
+    assert isinstance(r["tdc_hil_replay"]["rests"], int) and r["tdc_hil_replay_no_fifo"]["rests"] == 0
     assert "sitting 2:" in proc.stdout
     assert "tdc_hil_replay" in proc.stdout and "can_player" in proc.stdout

@@ -148,7 +148,20 @@ def test_the_watchdog_takes_torque_off_when_commands_stop(tmp_path: Path) -> Non
     assert "'WATCHDOG': 1" in err
 
 
+def _rx_dropped(channel: str) -> int:
+    """The frames the kernel dropped on their way in on ``channel`` (the softirq backlog's overflow)."""
+    return int(Path(f"/sys/class/net/{channel}/statistics/rx_dropped").read_text())
+
+
 def test_replay_of_a_log_onto_vcan0_is_received_frame_for_frame(tmp_path: Path) -> None:
+    """Every frame of the log reaches a listener, in order, while a hundred other sockets on vcan0 (each
+    frame's delivery a hundred copies: the kernel's receive slow, as on a slow host) hear them too.
+
+    The replay runs at SCHED_FIFO and, in the VM, behind its log. Before it rested its CPU, the kernel
+    (Linux 6.1) left the receive of its frames to ksoftirqd on the replayer's CPU once that was woken,
+    ksoftirqd never ran, the backlog filled at 1000 frames and the rest were dropped: CI lost the last
+    211 of 1217 this way, and with these sockets 4 of 9 runs here dropped 131-211 (rx_dropped), none of
+    13 once the replayer rests."""
     run = cli_json("run", "-e", str(S4), "-c", "pid", "--out", str(tmp_path), "--set", "experiment.duration=0.3")
     log = run["runs"][0]["mcap"]
     from tdc_hil.logs.reader import read_log
@@ -170,15 +183,25 @@ def test_replay_of_a_log_onto_vcan0_is_received_frame_for_frame(tmp_path: Path) 
                 elif replayed.is_set():
                     return
 
+    others = []
+    for _ in range(100):
+        sock = socket.socket(socket.AF_CAN, socket.SOCK_RAW, socket.CAN_RAW)
+        sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 20)
+        sock.bind((CAN_CHANNEL,))
+        others.append(sock)
     t = threading.Thread(target=listen)
     t.start()
     ready.wait(30)
+    dropped = _rx_dropped(CAN_CHANNEL)
     # both directions: nothing answers for node 1 or 16 on this vcan0, so the replay may play them too
     try:
         out = cli_json("replay", log, "--bus", CAN_CHANNEL, "--direction", "both", timeout=600)
     finally:
         replayed.set()
-    t.join(120)
+        t.join(120)
+        for sock in others:
+            sock.close()
     assert out["frames_sent"] == len(expected)
+    assert (len(received), _rx_dropped(CAN_CHANNEL) - dropped) == (len(expected), 0), out
     assert received == expected
     json.dumps(out)

@@ -48,6 +48,11 @@ def current_scheduling() -> Scheduling:
                       frozenset(os.sched_getaffinity(0)), _memory_locked())
 
 
+def is_realtime() -> bool:
+    """Whether this process runs under a real-time policy (SCHED_FIFO or SCHED_RR)."""
+    return os.sched_getscheduler(0) in (os.SCHED_FIFO, os.SCHED_RR)
+
+
 def restore_scheduling(saved: Scheduling) -> None:
     """Back to ``saved`` (what :func:`setup_realtime` changed; nothing it could not change)."""
     try:

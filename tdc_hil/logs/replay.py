@@ -189,12 +189,13 @@ def replay_to_bus(path: str, bus_text: str, *, speed: float = 1.0, loop: bool = 
         for note in rt.setup_realtime(realtime_priority, None):
             say(f"note: {note}")
         send = port.send_wire if fd else port.send
-        sent, loops = _send_paced(send, items, offsets, loop, stop_requested, max_loops, lateness)
+        sent, loops, rests = _send_paced(send, items, offsets, loop, stop_requested, max_loops, lateness,
+                                         rests=rt.is_realtime())
     finally:
         rt.restore_scheduling(scheduling)
         port.close()
     return {"mcap": path, "bus": str(spec), "direction": direction, "speed": speed, "fd": fd, "frames_sent": sent,
-            "ids": names, "loops": loops, "lateness_us": percentiles_us(lateness),
+            "ids": names, "loops": loops, "rests": rests, "lateness_us": percentiles_us(lateness),
             "duration_s": round(offsets[-1] if offsets else 0.0, 6)}
 
 
@@ -251,39 +252,63 @@ def _replay_split(path: str, log: RunLog, parts: tuple[BusSpec, ...], *, speed: 
             """The frame onto the bus its id's bits 40-47 name."""
             return sends[fid >> BUS_SHIFT](fid & _ID_BITS, data)
 
-        sent, loops = _send_paced(send, items, offsets, loop, stop_requested, max_loops, lateness)
+        sent, loops, rests = _send_paced(send, items, offsets, loop, stop_requested, max_loops, lateness,
+                                         rests=rt.is_realtime())
     finally:
         rt.restore_scheduling(scheduling)
         for port in ports:
             port.close()
     return {"mcap": path, "bus": ",".join(str(p) for p in parts), "direction": direction, "speed": speed, "fd": fd,
-            "frames_sent": sent, "ids": names, "loops": loops, "lateness_us": percentiles_us(lateness),
+            "frames_sent": sent, "ids": names, "loops": loops, "rests": rests, "lateness_us": percentiles_us(lateness),
             "duration_s": round(offsets[-1] if offsets else 0.0, 6), "buses": len(parts), "frames_per_bus": counts}
 
 
 _ID_BITS = (1 << BUS_SHIFT) - 1
 
 
+# A replayer under a real-time policy that falls behind its log (or whose frames come closer than the
+# sleep threshold for long) never sleeps, and then nothing of the normal class runs on its CPU: on Linux
+# 6.1 (Debian 12) that includes ksoftirqd, and once it is woken every softirq of that CPU waits for it,
+# the receive of the replayer's own frames on that host among them: the backlog holds
+# net.core.netdev_max_backlog (1000) frames and drops the rest (seen in CI: 211 of a log's last
+# 1217 frames never reached a listener on vcan0, rx_dropped +211). So it never holds the CPU for more
+# than HOLD without sleeping REST (a fifth of it: enough for the frames its last HOLD queued).
+HOLD = 0.002
+REST = 0.0004
+
+
 def _send_paced(send: Callable[[int, bytes], float], items: list[tuple[int, bytes]], offsets: list[float], loop: bool,
-                stop_requested: Callable[[], bool], max_loops: int | None, lateness: list[float]) -> tuple[int, int]:
+                stop_requested: Callable[[], bool], max_loops: int | None, lateness: list[float],
+                rests: bool = False) -> tuple[int, int, int]:
     """The send loop of :func:`replay_to_bus` (``send``: the port's ``send``, or ``send_wire`` for a CAN
-    FD log): (frames sent, passes)."""
-    sent = loops = 0
+    FD log): (frames sent, passes, rests). Each frame at its absolute deadline: a sleep to 0.3 ms before
+    it when it is more than 0.5 ms away, then a spin. With ``rests`` (the replayer runs under a real-time
+    policy) the loop also sleeps ``REST`` before a frame whenever it has not slept for ``HOLD``, late or
+    not (counted: a log whose frames leave gaps over 0.5 ms at least every 2 ms, as a run's 1 kHz
+    ticks do, takes none at speed 1)."""
+    sent = loops = rested = 0
+    sleep, clock = time.sleep, time.perf_counter
     with rt.gc_held():
+        awake = clock()
         while True:
-            start = time.perf_counter() + 0.005
+            start = clock() + 0.005
             for (fid, data), off in zip(items, offsets, strict=True):
                 deadline = start + off
-                now = time.perf_counter()
+                now = clock()
                 if deadline - now > 0.0005:
-                    time.sleep(deadline - now - 0.0003)
-                while time.perf_counter() < deadline:
+                    sleep(deadline - now - 0.0003)
+                    awake = clock()
+                elif rests and now - awake > HOLD:
+                    sleep(REST)
+                    awake = clock()
+                    rested += 1
+                while clock() < deadline:
                     pass
-                lateness.append(time.perf_counter() - deadline)
+                lateness.append(clock() - deadline)
                 send(fid, data)
                 sent += 1
                 if stop_requested():
                     break
             loops += 1
             if not loop or stop_requested() or (max_loops is not None and loops >= max_loops):
-                return sent, loops
+                return sent, loops, rested
