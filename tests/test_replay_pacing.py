@@ -137,3 +137,26 @@ def test_a_sched_fifo_replay_behind_its_log_leaves_its_cpu_to_the_rest(tmp_path:
     assert out["rests"] >= busy / (replay.HOLD + replay.REST) / 2, out
     assert gaps and gaps[0] < 0.1, f"the thread on CPU {cpu} went {gaps[0] * 1e3:.1f} ms without running " \
                                    f"while the replay sent for {busy:.3f} s ({out['rests']} rests)"
+
+
+def test_memory_is_locked_before_the_process_goes_sched_fifo(monkeypatch: pytest.MonkeyPatch) -> None:
+    """mlockall faults the whole process in (40 ms here) and holds the CPU in the kernel while it does:
+    done at SCHED_FIFO, nothing of the normal class ran on that CPU meanwhile (the canary above saw
+    29-38 ms gaps at the replay's start before the order was swapped, 8 ms after)."""
+    import ctypes
+
+    from tdc_hil.host import rt
+
+    calls: list[str] = []
+
+    class _Libc:
+        def mlockall(self, flags: int) -> int:
+            calls.append(f"mlockall {flags}")
+            return 0
+
+    monkeypatch.setattr(ctypes, "CDLL", lambda *a, **kw: _Libc())
+    monkeypatch.setattr(os, "sched_setscheduler", lambda pid, policy, param: calls.append(f"policy {policy}"))
+    assert rt.setup_realtime(50, None) == []
+    assert calls == [f"mlockall {rt.MCL_CURRENT | rt.MCL_FUTURE}", f"policy {os.SCHED_FIFO}"]
+    calls.clear()
+    assert rt.setup_realtime(0, None) == [] and calls == []

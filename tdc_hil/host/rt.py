@@ -70,18 +70,23 @@ def restore_scheduling(saved: Scheduling) -> None:
 
 
 def setup_realtime(priority: int, cpu: int | None) -> list[str]:
+    """Memory locked, then SCHED_FIFO ``priority`` (nothing of either when 0), then pinned to ``cpu``.
+
+    In that order: mlockall faults in the whole process (40 ms for a process that has imported the
+    replay, here) and holds its CPU in the kernel meanwhile; at SCHED_FIFO nothing of the normal class
+    would run there for as long."""
     notes: list[str] = []
     if priority > 0:
-        try:
-            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
-        except (OSError, AttributeError) as exc:
-            notes.append(f"SCHED_FIFO {priority} not permitted ({exc.__class__.__name__}: {exc}); running SCHED_OTHER")
         try:
             libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6", use_errno=True)
             if libc.mlockall(MCL_CURRENT | MCL_FUTURE) != 0:
                 notes.append(f"mlockall failed ({os.strerror(ctypes.get_errno())}); memory may page")
         except OSError as exc:
             notes.append(f"mlockall unavailable ({exc})")
+        try:
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+        except (OSError, AttributeError) as exc:
+            notes.append(f"SCHED_FIFO {priority} not permitted ({exc.__class__.__name__}: {exc}); running SCHED_OTHER")
     if cpu is not None:
         try:
             os.sched_setaffinity(0, {cpu})
