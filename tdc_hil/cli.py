@@ -335,7 +335,8 @@ def build_parser() -> ArgumentParser:
                    help="tx (default): the controller's commands; rx: what the drive and sensor sent; both")
     p.add_argument("--allow-hardware", action="store_true", help="allow a non-virtual interface")
     p.add_argument("--realtime-priority", type=int, choices=range(0, 100), default=50, metavar="0-99",
-                   help="onto a bus: SCHED_FIFO priority where permitted, for the pace (0: off; default 50)")
+                   help="onto a bus: SCHED_FIFO priority where permitted, for the pace (0: off; default 50); "
+                        "it sleeps 0.4 ms after 2 ms without sleeping, so the kernel's threads keep running")
     p.add_argument("--offline", action="store_true", help="feed the recorded measurements through a law")
     p.add_argument("--controller", "-c", help="offline: another law than the recorded one")
     p.add_argument("--set", action="append", metavar="KEY=VALUE", help="offline: override recorded settings")
