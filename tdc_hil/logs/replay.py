@@ -272,7 +272,8 @@ _ID_BITS = (1 << BUS_SHIFT) - 1
 # the receive of the replayer's own frames on that host among them: the backlog holds
 # net.core.netdev_max_backlog (1000) frames and drops the rest (seen in CI: 211 of a log's last
 # 1217 frames never reached a listener on vcan0, rx_dropped +211). So it never holds the CPU for more
-# than HOLD without sleeping REST (a fifth of it: enough for the frames its last HOLD queued).
+# than HOLD without sleeping REST, a fifth of it (in the VM, with a hundred other sockets slowing the
+# kernel's receive: 131-211 frames dropped in 4 of 9 replays before, none in 13 with these values).
 HOLD = 0.002
 REST = 0.0004
 
