@@ -26,6 +26,8 @@ from datetime import datetime, timezone
 from pathlib import Path
 from typing import Any
 
+from tdc_hil.host import native
+
 ROOT = Path(__file__).resolve().parent.parent
 S4 = str(ROOT / "configs" / "experiments" / "paper_s4.yaml")
 UDP = "udp_multicast:239.74.163.2"
@@ -47,7 +49,7 @@ def machine() -> dict[str, Any]:
         pass
     return {"host": socket.gethostname(), "cores": os.cpu_count(), "cpu": model, "kernel": platform.release(),
             "python": platform.python_version(), "date": datetime.now(timezone.utc).isoformat(timespec="seconds"),
-            "load_avg_at_start": os.getloadavg()}
+            "load_avg_at_start": os.getloadavg(), "hot_path": native.status().describe()}
 
 
 def run_cli(args: list[str], timeout: float = 900) -> dict[str, Any]:

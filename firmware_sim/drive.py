@@ -45,6 +45,7 @@ from math import isfinite
 from typing import Any, Literal
 
 import numpy as np
+from mypy_extensions import mypyc_attr
 
 from tdc_hil.config.experiment import DrivePlantFile
 from tdc_hil.errors import CodecError
@@ -127,6 +128,7 @@ class _Cycle:
             self.done = self.offset
 
 
+@mypyc_attr(allow_interpreted_subclasses=True)   # a drive of your own (tdc_hil.host.native)
 class DriveNode:
     """The drive's protocol and safety logic; the bus and the clock are passed in."""
 

@@ -39,6 +39,8 @@ import math
 from abc import ABC, abstractmethod
 from typing import Any
 
+from mypy_extensions import mypyc_attr
+
 from tdc_hil.config.experiment import PlantConfig, PushConfig
 
 from .friction import Friction, LuGre
@@ -67,6 +69,7 @@ def substeps(duration: float, substep: float) -> tuple[int, float]:
     return n, duration / n
 
 
+@mypyc_attr(allow_interpreted_subclasses=True)   # a plant of your own (tdc_hil.host.native)
 class SubsteppedPlant(ABC):
     """What every plant's ``advance`` shares: the torque held for ``duration`` seconds, integrated in
     equal substeps of at most ``substep``; with the holding brake engaged (drive disabled or faulted)
@@ -100,6 +103,7 @@ class SubsteppedPlant(ABC):
         """``n`` substeps of ``h`` seconds with ``torque`` held."""
 
 
+@mypyc_attr(allow_interpreted_subclasses=True)   # an arm of your own (tdc_hil.host.native)
 class FrictionArm(SubsteppedPlant):
     """State (position, velocity, time) and the dynamics of the single link."""
 
@@ -142,7 +146,9 @@ class FrictionArm(SubsteppedPlant):
         """tau_s: the torque the environment and the push apply through the tip (what F/T sees)."""
         return self.env_torque + self.ext_torque
 
-    tip_torque = interaction_torque   # what the F/T sensor at the tip measures (the plants' common name)
+    @property
+    def tip_torque(self) -> float:
+        return self.env_torque + self.ext_torque
 
     def energy(self) -> float:
         """Kinetic + gravitational + spring energy (J), for checks."""
@@ -158,8 +164,9 @@ class FrictionArm(SubsteppedPlant):
         self.env_torque = self.wall_torque(self.position, 0.0)
         self.ext_torque = push_force(self.cfg.push, self.time) * self.cfg.length
 
-    def _integrate(self, torque: float, n: int, h: float) -> None:
+    def _integrate(self, torque_in: Any, n: int, h: float) -> None:
         """n substeps of h seconds with ``torque`` (Nm) held: symplectic Euler, Karnopp stiction."""
+        torque: float = torque_in
         if self.options:
             limit = self.cfg.actuator_saturation
             if limit is not None:

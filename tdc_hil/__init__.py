@@ -9,7 +9,10 @@ from __future__ import annotations
 
 from typing import TYPE_CHECKING, Any
 
+from tdc_hil.host.native import install as _install_native
 from tdc_hil.version import __version__
+
+_install_native()   # the compiled hot path (tdc_hil.host.native), when built and fresh, before any module of it loads
 
 if TYPE_CHECKING:
     from tdc_hil.api import (

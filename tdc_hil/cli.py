@@ -16,6 +16,7 @@ from typing import Any
 
 from tdc_hil.config.experiment import CONTROLLER_NAMES
 from tdc_hil.errors import BenchFault, Interrupted, TdcHilError, UserError
+from tdc_hil.host import native
 from tdc_hil.version import __version__
 
 EXIT_FAULT = 1
@@ -25,6 +26,18 @@ EXIT_USAGE = 2
 class ArgumentParser(argparse.ArgumentParser):
     def error(self, message: str) -> None:  # type: ignore[override]
         raise UserError(f"{self.prog}: {message}")
+
+
+class VersionAction(argparse.Action):
+    """``--version``: the version, then the hot path (compiled, or pure Python and why), unwrapped."""
+
+    def __init__(self, option_strings: list[str], dest: str = argparse.SUPPRESS, help: str | None = None) -> None:
+        super().__init__(option_strings, dest=dest, default=argparse.SUPPRESS, nargs=0, help=help)
+
+    def __call__(self, parser: argparse.ArgumentParser, namespace: argparse.Namespace, values: Any,
+                 option_string: str | None = None) -> None:
+        print(f"tdc-hil {__version__}\nhot path: {native.status().describe()}")
+        parser.exit()
 
 
 class StopFlag:
@@ -299,7 +312,7 @@ def _live_arguments(parser: argparse.ArgumentParser, what: str) -> None:
 
 def build_parser() -> ArgumentParser:
     ap = ArgumentParser(prog="tdc-hil", description=__doc__.splitlines()[0] if __doc__ else None)
-    ap.add_argument("--version", action="version", version=f"tdc-hil {__version__}")
+    ap.add_argument("--version", action=VersionAction, help="the version, and whether the hot path is compiled")
     sub = ap.add_subparsers(dest="command", metavar="COMMAND", parser_class=ArgumentParser)
 
     r = sub.add_parser("run", help="run an experiment closed-loop against a drive")

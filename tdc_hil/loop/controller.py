@@ -23,6 +23,8 @@ from math import isfinite
 from operator import attrgetter
 from typing import Literal, Protocol
 
+from mypy_extensions import mypyc_attr
+
 from tdc_hil.config.experiment import Experiment
 from tdc_hil.errors import BusFailure, LogFailure
 from tdc_hil.host import rt
@@ -60,6 +62,7 @@ class LoopRecord:
     lost_while_stalled: int = 0   # replies missed on ticks where the controller itself was stalled
 
 
+@mypyc_attr(allow_interpreted_subclasses=True)   # a node of your own, instrumented (tdc_hil.host.native)
 class ControllerNode:
     """Runs one law against its drives, through ``profile``, on ``clock``."""
 

@@ -15,6 +15,7 @@ from typing import TYPE_CHECKING
 
 from tdc_hil.config.experiment import Experiment
 from tdc_hil.errors import BenchFault, UserError
+from tdc_hil.host import native
 from tdc_hil.logs.progress import RunProgress
 from tdc_hil.logs.sinks import SinkSet
 from tdc_hil.logs.writer import McapSink
@@ -69,6 +70,7 @@ def run_metadata(exp: Experiment, controller: str, spec: BusSpec, mode: Mode, dr
         "drive_pid": str(drive_pid) if drive_pid is not None else "",
         "controller_pid": str(os.getpid()),
         "fields": json.dumps(list(fields)),
+        "hot_path": native.status().describe(),   # compiled (mypyc) or pure Python, and why
     }
     meta.update({f"version_{k}": v for k, v in versions().items()})
     return meta

@@ -27,6 +27,8 @@ import time
 from collections import deque
 from collections.abc import Callable, Mapping
 
+from mypy_extensions import mypyc_attr
+
 from tdc_hil.errors import BusFailure
 from tdc_hil.wire.ports import BRS_FLAG, FD_FLAG, BusSpec, Frame, FrameListener
 
@@ -93,6 +95,7 @@ def _connect(link: list[EmbeddedPort]) -> None:
         port._peers = tuple(other._inbox for other in link if other is not port)
 
 
+@mypyc_attr(allow_interpreted_subclasses=True)   # a port of your own (tdc_hil.host.native)
 class EmbeddedPort:
     """A :class:`~tdc_hil.wire.ports.Port` on an in-process bus."""
 
@@ -111,15 +114,16 @@ class EmbeddedPort:
             link.append(self)
             _connect(link)
 
-    def send(self, arbitration_id: int, data: bytes) -> float:
+    def send(self, arbitration_id: int, data: bytes | bytearray) -> float:
         """Send one frame to every other port of the channel (an FD port's listeners see FD_FLAG and
         BRS_FLAG in its id)."""
         if self.closed:
             raise BusFailure(f"bus {self.spec}: send on a closed port")
         ts = _time()
-        if data.__class__ is not bytes:   # a copy of anything mutable (bytes() itself costs 0.1 us a frame)
-            data = bytes(data)
-        frame = (arbitration_id, data, ts)
+        # a copy of anything mutable (bytes() itself costs 0.1 us a frame); bytearray is in the
+        # annotation because the compiled hot path checks it (tdc_hil.host.native)
+        payload = data if isinstance(data, bytes) else bytes(data)
+        frame = (arbitration_id, payload, ts)
         for q in self._peers:
             q.append(frame)
         waker = self._waker
@@ -131,7 +135,7 @@ class EmbeddedPort:
         if listeners:
             flags = self._flags
             for listener in listeners:
-                listener(ts, arbitration_id | flags if flags else arbitration_id, data, True)
+                listener(ts, arbitration_id | flags if flags else arbitration_id, payload, True)
         return ts
 
     def recv(self, timeout: float | None) -> Frame | None:
