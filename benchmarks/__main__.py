@@ -315,6 +315,8 @@ def targets(result: dict[str, Any]) -> list[dict[str, Any]]:
         add("logging on/off lateness p99 <= 1.1", round(on["lateness_us"]["p99"] / off["lateness_us"]["p99"], 3), 1.1)
     emb = result["transports"].get("embedded", {}).get("lockstep", {})
     add("lockstep embedded >= 20x real time", emb.get("realtime_factor"), 20.0, smaller_is_better=False)
+    # issue 17, item 5: the one-axis tick at 50x (the compiled hot path; machine.hot_path says which ran)
+    add("lockstep embedded, one axis, >= 50x real time", emb.get("realtime_factor"), 50.0, smaller_is_better=False)
     add("lockstep udp >= 5x real time", udp.get("lockstep", {}).get("realtime_factor"), 5.0, smaller_is_better=False)
     steps = result["micro"]["step_us"]
     add("every law's step() <= 20 us", max(v["best"] for v in steps.values()), 20.0)

@@ -27,17 +27,15 @@ that measure it); unset or ``auto``: the compiled group when it is fresh, else t
 from __future__ import annotations
 
 import hashlib
-import importlib.abc
 import importlib.machinery
 import importlib.util
 import json
 import os
 import sys
 from collections.abc import Sequence
-from dataclasses import dataclass
 from pathlib import Path
 from types import ModuleType
-from typing import Any
+from typing import Any, NamedTuple
 
 # The one-axis lockstep tick but the law (benchmarks.profile_tick): the plant and the drive, the frame
 # codec and the embedded port, the controller node and its parts, the trajectories.
@@ -58,13 +56,12 @@ MODULES: tuple[str, ...] = (
 ENV = "TDC_HIL_NATIVE"
 ROOT = Path(__file__).resolve().parents[2]
 BUILD_DIR = ROOT / "build" / "mypyc"
-MANIFEST = BUILD_DIR / "manifest.json"
 FORMAT = 1
 
 
-@dataclass(frozen=True)
-class Status:
-    """Whether the group loads compiled, and why not when it does not."""
+class Status(NamedTuple):
+    """Whether the group loads compiled, and why not when it does not (a NamedTuple: dataclasses'
+    import, through inspect, is 20 ms of every process's start)."""
 
     compiled: bool
     reason: str           # what was loaded, or why the source was
@@ -96,8 +93,9 @@ class _Loader(importlib.machinery.ExtensionFileLoader):
                     pass
 
 
-class _Finder(importlib.abc.MetaPathFinder):
-    """Serves exactly the built group's modules (and its shared library) from their extensions."""
+class _Finder:
+    """Serves exactly the built group's modules (and its shared library) from their extensions (a
+    meta path finder by its one method: importlib.abc itself costs 17 ms of every process's start)."""
 
     def __init__(self, binaries: dict[str, Path], docs: dict[str, dict[str, str]]) -> None:
         self.binaries = binaries
