@@ -148,7 +148,9 @@ class FrictionArm(SubsteppedPlant):
 
     @property
     def tip_torque(self) -> float:
-        return self.env_torque + self.ext_torque
+        """What the F/T sensor at the tip measures (the plants' common name; a property of its own, not
+        an alias of ``interaction_torque``: mypyc compiles no class attribute bound to a property)."""
+        return self.interaction_torque
 
     def energy(self) -> float:
         """Kinetic + gravitational + spring energy (J), for checks."""
@@ -166,7 +168,7 @@ class FrictionArm(SubsteppedPlant):
 
     def _integrate(self, torque_in: Any, n: int, h: float) -> None:
         """n substeps of h seconds with ``torque`` (Nm) held: symplectic Euler, Karnopp stiction."""
-        torque: float = torque_in
+        torque: float = torque_in   # the base's signature (Any: n joints take arrays), a float from here
         if self.options:
             limit = self.cfg.actuator_saturation
             if limit is not None:
