@@ -28,7 +28,6 @@ from typing import Any
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
-os.environ["TDC_HIL_NATIVE"] = "0"   # this process reads the sources; it never loads the build
 
 from tdc_hil.host import native  # noqa: E402
 

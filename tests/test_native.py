@@ -21,6 +21,7 @@ from tdc_hil.laws.base import ControlLaw, Measurement
 from tdc_hil.laws.trajectories import Hold
 
 ROOT = Path(__file__).resolve().parents[1]
+ENV_AT_START = os.environ.get("TDC_HIL_NATIVE")
 sys.path.insert(0, str(ROOT / "scripts"))
 import build_native  # noqa: E402
 
@@ -89,6 +90,35 @@ def test_a_group_already_imported_from_source_is_not_mixed_with_extensions(monke
     status = native.install()
     assert not status.compiled and sys.meta_path == finders
     assert status.reason.endswith("was imported from source before the compiled group")
+
+
+def test_importing_the_build_script_leaves_the_environment_alone() -> None:
+    """The suite imports scripts/build_native.py: it must not set TDC_HIL_NATIVE for the processes the
+    later tests start (they run compiled, as the user's do)."""
+    assert "TDC_HIL_NATIVE" not in os.environ or os.environ["TDC_HIL_NATIVE"] == ENV_AT_START
+
+
+def test_without_a_c_compiler_make_native_says_so_and_builds_nothing(
+        monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]) -> None:
+    monkeypatch.setattr(native, "check", lambda: (None, "not built: make native"))
+    monkeypatch.setattr(build_native, "compiler_missing", lambda: "no C compiler (cc)")
+    monkeypatch.setattr(build_native, "build", lambda jobs: pytest.fail("built without a compiler"))
+    assert build_native.main([]) == 0
+    assert capsys.readouterr().out == ("compiled hot path: no C compiler (cc); the hot path stays pure Python "
+                                       "(about half the lockstep speed)\n")
+
+
+def test_make_native_checks_before_it_builds(monkeypatch: pytest.MonkeyPatch,
+                                             capsys: pytest.CaptureFixture[str]) -> None:
+    monkeypatch.setattr(build_native, "build", lambda jobs: pytest.fail("built a fresh build"))
+    monkeypatch.setattr(native, "check", lambda: ({}, "fresh"))
+    assert build_native.main(["--check"]) == 0 and build_native.main([]) == 0
+    monkeypatch.setattr(native, "check", lambda: (None, "tdc_hil/wire/frames.py changed since the build: make native"))
+    assert build_native.main(["--check"]) == 1
+    assert capsys.readouterr().out.splitlines() == [
+        "compiled hot path: fresh",
+        f"compiled hot path: up to date ({len(native.MODULES)} modules in build/mypyc)",
+        "compiled hot path: tdc_hil/wire/frames.py changed since the build: make native"]
 
 
 # ------------------------------------------------------------------ a build that must not load
