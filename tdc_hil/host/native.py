@@ -65,11 +65,10 @@ class Status(NamedTuple):
 
     compiled: bool
     reason: str           # what was loaded, or why the source was
-    modules: tuple[str, ...]
 
     def describe(self) -> str:
         if self.compiled:
-            return f"compiled (mypyc, {len(self.modules)} modules)"
+            return f"compiled (mypyc, {len(MODULES)} modules)"
         return f"pure Python ({self.reason})"
 
 
@@ -172,7 +171,7 @@ def install() -> Status:
     if mode not in ("0", "1", "auto", ""):
         _fail(f"{ENV}={mode!r}: use 0 (pure Python), 1 (compiled, or exit) or auto")
     if mode == "0":
-        _status = Status(False, f"{ENV}=0", MODULES)
+        _status = Status(False, f"{ENV}=0")
         return _status
     binaries, reason, docs = _check(ROOT, BUILD_DIR)
     already = [name for name in MODULES if name in sys.modules]
@@ -181,10 +180,10 @@ def install() -> Status:
     if binaries is None:
         if mode == "1":
             _fail(f"{ENV}=1 but the compiled hot path cannot load: {reason}")
-        _status = Status(False, reason, MODULES)
+        _status = Status(False, reason)
         return _status
     sys.meta_path.insert(0, _Finder(binaries, docs))
-    _status = Status(True, "fresh", MODULES)
+    _status = Status(True, "fresh")
     return _status
 
 
